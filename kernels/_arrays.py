@@ -8,7 +8,7 @@ nothing after its first frame.
 Warp's CPU backend runs a launch on one thread, paying a few nanoseconds per
 thread index; its CUDA backend wants one thread per element. Kernels therefore
 take a ``chunk`` argument: thread ``t`` handles elements ``[t*chunk, (t+1)*chunk)``.
-:func:`launch_chunks` picks ``chunk = n`` on the CPU (one tight loop) and a
+:class:`ChunkedEngine` picks ``chunk = n`` on the CPU (one tight loop) and a
 small chunk on CUDA; the per-element work, and so the result, is the same.
 """
 
@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels.device import resolve_device, warp
+from weldseam.kernels.device import warp
 
 
 class BufferCache:
@@ -70,23 +70,9 @@ class BufferCache:
         return sum(a.capacity for a in self._arrays.values())
 
 
-def kernel_device(device: str | None) -> str:
-    """The Warp device name for a user's ``device`` ('cpu', 'cuda', 'cuda:N', None = auto)."""
-    return resolve_device(device)
-
-
 def chunk_size(device: str, n: int, gpu_chunk: int = 1) -> int:
     """Elements per thread: all of them on the CPU, ``gpu_chunk`` on CUDA."""
     return max(1, int(n)) if device == "cpu" else max(1, int(gpu_chunk))
-
-
-def launch_chunks(kernel: Any, n: int, inputs: list, device: str, gpu_chunk: int = 1) -> None:
-    """Launch ``kernel(*inputs, n, chunk)`` over ``ceil(n / chunk)`` threads."""
-    wp = warp()
-    if n <= 0:
-        return
-    chunk = chunk_size(device, n, gpu_chunk)
-    wp.launch(kernel, dim=(n + chunk - 1) // chunk, inputs=[*inputs, int(n), chunk], device=device)
 
 
 class ChunkedEngine:
@@ -133,13 +119,6 @@ def as_organized(points: Any, what: str = "points") -> np.ndarray:
 
 def is_warp_array(x: Any) -> bool:
     return type(x).__module__.startswith("warp") and hasattr(x, "device") and hasattr(x, "numpy")
-
-
-def host_numpy(x: Any, cols: int = 3) -> np.ndarray:
-    """Numpy view/copy of a numpy or Warp array as ``N x cols`` float32."""
-    if is_warp_array(x):
-        x = x.numpy()
-    return np.asarray(x, np.float32).reshape(-1, cols)
 
 
 def to_device(cache: BufferCache, name: str, host: Any, dtype: Any) -> Any:

@@ -31,7 +31,6 @@ wp = warp()
 wp.set_module_options({"enable_backward": False})  # forward-only kernels: half the code to compile
 
 MAX_AXIS_BITS = 20
-_HASH_MUL = 0x5851F42D4C957F2D
 
 
 @wp.struct

@@ -23,11 +23,11 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, as_points, chunk_size, kernel_device, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, as_points, chunk_size, to_device, to_host
 from weldseam.kernels._components import iota, rank_components
 from weldseam.kernels._funcs import uf_union
 from weldseam.kernels._grid import CellGrid, GridView, cell_of_key, column_window
-from weldseam.kernels.device import warp
+from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
 wp.set_module_options({"enable_backward": False})  # forward-only kernels: half the code to compile
@@ -160,7 +160,7 @@ class EuclideanClusterExtraction:
     def __init__(self, params: ClusterParams | None = None, device: str | None = None, *,
                  _parallel: bool | None = None):
         self.params = params or ClusterParams()
-        self.device = kernel_device(device)
+        self.device = resolve_device(device)
         self._engine = _Engine(self.device, _parallel)
 
     def __call__(self, points: Any) -> ClusterResult:
@@ -170,7 +170,7 @@ class EuclideanClusterExtraction:
 def euclidean_clusters(points: Any, params: ClusterParams | None = None, device: str | None = None
                        ) -> ClusterResult:
     """One-shot :class:`EuclideanClusterExtraction` (buffers shared per device)."""
-    dev = kernel_device(device)
+    dev = resolve_device(device)
     eng = _ENGINES.get(dev)
     if eng is None:
         eng = _ENGINES[dev] = _Engine(dev)

@@ -1,7 +1,7 @@
 """Depth discontinuities of an organized cloud: flying pixels and depth jumps.
 
 Two per-pixel stencils over the 8-neighbourhood, one thread per pixel (CUDA) or
-one loop (CPU). ``fp(z) = z / f`` is the pixel footprint at depth ``z``.
+one loop (CPU: a chunked 1-D launch runs about twice as fast there as a 2-D one). ``fp(z) = z / f`` is the pixel footprint at depth ``z``.
 
 **Flying pixels.** Mixed returns at a depth edge sit between the foreground and
 the background along the ray, far from every image neighbour. A pixel is kept
@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import as_organized, kernel_device, to_host
-from weldseam.kernels.device import warp
+from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
+from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
 
@@ -50,113 +50,109 @@ class DepthDiscontinuityParams:
 
 
 @wp.func
-def _pt(points: wp.array2d(dtype=wp.vec3), y: int, x: int, h: int, w: int) -> wp.vec3:
-    if y < 0 or y >= h or x < 0 or x >= w:
-        return wp.vec3(wp.nan, wp.nan, wp.nan)
-    return points[y, x]
-
-
-@wp.func
 def _ok(p: wp.vec3) -> bool:
     return wp.abs(p[0]) <= 3.0e38 and wp.abs(p[1]) <= 3.0e38 and wp.abs(p[2]) <= 3.0e38
 
 
 @wp.func
-def _step(a: wp.vec3, b: wp.vec3) -> float:
-    if _ok(a) and _ok(b):
-        return wp.length(b - a)
-    return -1.0
+def _valid_at(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint8), y: int, x: int, h: int,
+              w: int) -> bool:
+    if y < 0 or y >= h or x < 0 or x >= w:
+        return False
+    j = y * w + x
+    return valid[j] != wp.uint8(0) and _ok(points[j])
 
 
 @wp.kernel(enable_backward=False)
-def _surface(points: wp.array2d(dtype=wp.vec3), valid: wp.array2d(dtype=wp.uint8), factor: float,
-             min_neighbors: int, out: wp.array2d(dtype=wp.uint8)):
-    y, x = wp.tid()
-    h = points.shape[0]
-    w = points.shape[1]
-    p = points[y, x]
-    keep = wp.uint8(0)
-    if valid[y, x] != wp.uint8(0) and _ok(p):
-        tau = factor * p[2]
-        count = int(0)
-        for dy in range(-1, 2):
-            for dx in range(-1, 2):
-                if dy != 0 or dx != 0:
-                    yy = y + dy
-                    xx = x + dx
-                    if yy >= 0 and yy < h and xx >= 0 and xx < w:
-                        if valid[yy, xx] != wp.uint8(0):
-                            q = points[yy, xx]
-                            if _ok(q) and wp.length(q - p) < tau:
-                                count += 1
-        if count >= min_neighbors:
-            keep = wp.uint8(1)
-    out[y, x] = keep
+def _surface(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint8), w: int, h: int, factor: float,
+             min_neighbors: int, out: wp.array(dtype=wp.uint8), n: int, chunk: int):
+    t = wp.tid()
+    i = t * chunk
+    end = wp.min(n, i + chunk)
+    while i < end:
+        y = i / w
+        x = i - y * w
+        p = points[i]
+        keep = wp.uint8(0)
+        if valid[i] != wp.uint8(0) and _ok(p):
+            tau = factor * p[2]
+            tau2 = tau * tau
+            count = int(0)
+            # Most pixels lie on a surface and meet min_neighbors within the first few
+            # neighbours: counting stops there.
+            for k in range(9):
+                dy = k / 3 - 1
+                dx = k % 3 - 1
+                if count < min_neighbors and (dy != 0 or dx != 0):
+                    if _valid_at(points, valid, y + dy, x + dx, h, w):
+                        if wp.length_sq(points[i + dy * w + dx] - p) < tau2:
+                            count += 1
+            if count >= min_neighbors:
+                keep = wp.uint8(1)
+        out[i] = keep
+        i += 1
 
 
 @wp.kernel(enable_backward=False)
-def _jumps(points: wp.array2d(dtype=wp.vec3), valid: wp.array2d(dtype=wp.uint8), inv_focal: float,
-           factor: float, out: wp.array2d(dtype=wp.uint8)):
-    y, x = wp.tid()
-    h = points.shape[0]
-    w = points.shape[1]
-    if valid[y, x] == wp.uint8(0):
-        return
-    p = points[y, x]
-    fp = p[2] * inv_focal
-    for k in range(4):
-        dy = 0
-        dx = 1
-        if k == 1:
-            dy = 1
-            dx = 0
-        elif k == 2:
-            dy = 1
-            dx = 1
-        elif k == 3:
-            dy = 1
-            dx = -1
-        yq = y + dy
-        xq = x + dx
-        if yq >= 0 and yq < h and xq >= 0 and xq < w and valid[yq, xq] != wp.uint8(0):
-            q = points[yq, xq]
-            step = wp.length(q - p)
-            before = _step(_pt(points, y - dy, x - dx, h, w), p)
-            if y - dy >= 0 and y - dy < h and x - dx >= 0 and x - dx < w:
-                if valid[y - dy, x - dx] == wp.uint8(0):
-                    before = -1.0
-            after = _step(q, _pt(points, yq + dy, xq + dx, h, w))
-            if yq + dy >= 0 and yq + dy < h and xq + dx >= 0 and xq + dx < w:
-                if valid[yq + dy, xq + dx] == wp.uint8(0):
-                    after = -1.0
-            around = wp.max(before, after)
-            jump = False
-            if around >= 0.0:
-                jump = step > factor * around and step > factor * fp
-            else:
-                jump = step > 2.0 * factor * fp
-            if jump:
-                out[y, x] = wp.uint8(1)
-                out[yq, xq] = wp.uint8(1)  # benign race: every writer stores 1
+def _jumps(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint8), where: wp.array(dtype=wp.uint8),
+           use_where: int, w: int, h: int, inv_focal: float, factor: float, out: wp.array(dtype=wp.uint8), n: int,
+           chunk: int):
+    t = wp.tid()
+    i = t * chunk
+    end = wp.min(n, i + chunk)
+    while i < end:
+        y = i / w
+        x = i - y * w
+        if _valid_at(points, valid, y, x, h, w) and (use_where == 0 or where[i] != wp.uint8(0)):
+            p = points[i]
+            fp = p[2] * inv_focal
+            for k in range(4):
+                # right, down, down-right, down-left
+                dy = 0
+                dx = 1
+                if k == 1:
+                    dy = 1
+                    dx = 0
+                elif k == 2:
+                    dy = 1
+                    dx = 1
+                elif k == 3:
+                    dy = 1
+                    dx = -1
+                if _valid_at(points, valid, y + dy, x + dx, h, w):
+                    j = i + dy * w + dx
+                    q = points[j]
+                    step = wp.length(q - p)
+                    # The steps just before p and just after q along the same direction;
+                    # -1 where unknown (a hole or the border).
+                    before = float(-1.0)
+                    if _valid_at(points, valid, y - dy, x - dx, h, w):
+                        before = wp.length(p - points[i - dy * w - dx])
+                    after = float(-1.0)
+                    if _valid_at(points, valid, y + 2 * dy, x + 2 * dx, h, w):
+                        after = wp.length(points[j + dy * w + dx] - q)
+                    around = wp.max(before, after)
+                    jump = False
+                    if around >= 0.0:
+                        jump = step > factor * around and step > factor * fp
+                    else:
+                        jump = step > 2.0 * factor * fp
+                    if jump:
+                        out[i] = wp.uint8(1)
+                        out[j] = wp.uint8(1)  # benign race: every writer stores 1
+        i += 1
 
 
-class DepthDiscontinuities:
+class DepthDiscontinuities(ChunkedEngine):
     """``DepthDiscontinuities(params, device)``: ``.surface(points, valid)`` and ``.jumps(points, valid)``.
 
     ``points`` (H, W, 3) float32, ``valid`` (H, W) bool; both return (H, W) bool.
     """
 
-    def __init__(self, params: DepthDiscontinuityParams, device: str | None = None):
+    def __init__(self, params: DepthDiscontinuityParams, device: str | None = None, *,
+                 _parallel: bool | None = None):
+        super().__init__(resolve_device(device), _parallel)
         self.params = params
-        self.device = kernel_device(device)
-        self._buffers: dict[str, Any] = {}
-
-    def _buffer(self, name: str, shape: tuple[int, int], dtype: Any) -> Any:
-        """Per-frame device image kept between calls of the same size (frames stream)."""
-        arr = self._buffers.get(name)
-        if arr is None or tuple(arr.shape) != shape:
-            arr = self._buffers[name] = wp.empty(shape, dtype=dtype, device=self.device)
-        return arr
 
     def _inputs(self, points: Any, valid: Any):
         pts = as_organized(points)
@@ -164,33 +160,38 @@ class DepthDiscontinuities:
         m = np.ascontiguousarray(np.asarray(valid, dtype=np.uint8))
         if m.shape != (h, w):
             raise InputError(f"depth discontinuities: mask {m.shape} does not match points {(h, w)}")
-        if self.device == "cpu":  # host memory is the device's: wrap, don't copy
-            return (wp.array(pts, dtype=wp.vec3, device="cpu", copy=False),
-                    wp.array(m, dtype=wp.uint8, device="cpu", copy=False), (h, w))
-        p_d, v_d = self._buffer("points", (h, w), wp.vec3), self._buffer("valid", (h, w), wp.uint8)
-        p_d.assign(pts)
-        v_d.assign(m)
-        return p_d, v_d, (h, w)
+        return (to_device(self.cache, "points", pts.reshape(-1, 3), wp.vec3),
+                to_device(self.cache, "valid", m.reshape(-1), wp.uint8), h, w)
 
     def surface(self, points: Any, valid: Any) -> np.ndarray:
         """Valid pixels that are not flying pixels."""
-        p_d, v_d, shape = self._inputs(points, valid)
-        out = self._buffer("out", shape, wp.uint8)
-        out.zero_()
+        p_d, v_d, h, w = self._inputs(points, valid)
+        out = self.cache.get("out", h * w, wp.uint8)
         prm = self.params
-        wp.launch(_surface, dim=shape, inputs=[p_d, v_d, float(prm.footprint_factor / prm.focal),
-                                               int(prm.min_neighbors), out], device=self.device)
-        return to_host(out).astype(bool)
+        self._launch(_surface, h * w, [p_d, v_d, w, h, float(prm.footprint_factor / prm.focal),
+                                       int(prm.min_neighbors), out], gpu_chunk=1)
+        return to_host(out).astype(bool).reshape(h, w)
 
-    def jumps(self, points: Any, valid: Any) -> np.ndarray:
-        """Pixels on either side of a depth jump."""
-        p_d, v_d, shape = self._inputs(points, valid)
-        out = self._buffer("out", shape, wp.uint8)
-        out.zero_()
+    def jumps(self, points: Any, valid: Any, where: Any = None) -> np.ndarray:
+        """Pixels on either side of a depth jump.
+
+        ``where`` (H, W) bool, optional: only steps that start at these pixels are
+        tested (for a mask of wanted pixels: that mask dilated by one, since a jump
+        marks both of its pixels).
+        """
+        p_d, v_d, h, w = self._inputs(points, valid)
+        if where is None:
+            w_d = v_d
+        else:
+            wm = np.ascontiguousarray(np.asarray(where, dtype=np.uint8))
+            if wm.shape != (h, w):
+                raise InputError(f"depth discontinuities: mask {wm.shape} does not match points {(h, w)}")
+            w_d = to_device(self.cache, "where", wm.reshape(-1), wp.uint8)
+        out = self.cache.zeros("out", h * w, wp.uint8)
         prm = self.params
-        wp.launch(_jumps, dim=shape, inputs=[p_d, v_d, float(1.0 / prm.focal), float(prm.jump_factor), out],
-                  device=self.device)
-        return to_host(out).astype(bool)
+        self._launch(_jumps, h * w, [p_d, v_d, w_d, int(where is not None), w, h, float(1.0 / prm.focal),
+                                     float(prm.jump_factor), out], gpu_chunk=1)
+        return to_host(out).astype(bool).reshape(h, w)
 
 
 _ENGINES: dict[tuple[str, DepthDiscontinuityParams], DepthDiscontinuities] = {}
@@ -198,7 +199,7 @@ _ENGINES: dict[tuple[str, DepthDiscontinuityParams], DepthDiscontinuities] = {}
 
 def depth_discontinuities(params: DepthDiscontinuityParams, device: str | None = None) -> DepthDiscontinuities:
     """A shared :class:`DepthDiscontinuities` per device and parameter set (buffers reused per frame)."""
-    key = (kernel_device(device), params)
+    key = (resolve_device(device), params)
     eng = _ENGINES.get(key)
     if eng is None:
         eng = _ENGINES[key] = DepthDiscontinuities(params, device)

@@ -33,11 +33,11 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, as_organized, kernel_device, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
 from weldseam.kernels._components import iota
 from weldseam.kernels._reference_edges import gaussian_kernel3
 from weldseam.kernels._funcs import FLT_MAX, finite1, uf_find, uf_union
-from weldseam.kernels.device import warp
+from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
 wp.set_module_options({"enable_backward": False})  # forward-only kernels: half the code to compile
@@ -405,7 +405,7 @@ class OrganizedEdgeDetection:
     def __init__(self, params: EdgeParams | None = None, device: str | None = None, *,
                  _parallel: bool | None = None):
         self.params = params or EdgeParams()
-        self.device = kernel_device(device)
+        self.device = resolve_device(device)
         self._engine = _Engine(self.device, _parallel)
 
     def __call__(self, points: Any, normals: Any) -> EdgeResult:
@@ -415,7 +415,7 @@ class OrganizedEdgeDetection:
 def detect_edges(points: Any, normals: Any, params: EdgeParams | None = None, device: str | None = None
                  ) -> EdgeResult:
     """One-shot :class:`OrganizedEdgeDetection` (buffers shared per device)."""
-    dev = kernel_device(device)
+    dev = resolve_device(device)
     eng = _ENGINES.get(dev)
     if eng is None:
         eng = _ENGINES[dev] = _Engine(dev)

@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, as_organized, kernel_device, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
 from weldseam.kernels._funcs import FLT_MAX, finite1, finite3
 from weldseam.kernels._grid import extent_kernel
-from weldseam.kernels.device import warp
+from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
 wp.set_module_options({"enable_backward": False})  # forward-only kernels: half the code to compile
@@ -364,6 +364,7 @@ def _smallest_eigenvector(a00: wp.float64, a01: wp.float64, a02: wp.float64, a11
 @wp.kernel(enable_backward=False)
 def _normals(points: wp.array(dtype=wp.vec3), dist: wp.array(dtype=wp.int32), ii: wp.array(dtype=wp.float64),
              width: int, height: int, method: int, smoothing: float, depth_dependent: int, border: int,
+             wanted: wp.array(dtype=wp.uint8), all_wanted: int,
              normals: wp.array(dtype=wp.vec3), curvature: wp.array(dtype=float), n: int, chunk: int):
     t = wp.tid()
     i = t * chunk
@@ -380,6 +381,8 @@ def _normals(points: wp.array(dtype=wp.vec3), dist: wp.array(dtype=wp.int32), ii
             smax = smoothing + p[2] / 10.0
         d = dist[i]
         inside = x >= border and x < width - border and y >= border and y < height - border
+        if all_wanted == 0:
+            inside = inside and wanted[i] != wp.uint8(0)
         if inside and finite1(p[2]) and d > 20 and smax > 2.0:
             s = wp.min(d / 10, int(wp.floor(smax)))
             x0 = wp.clamp(x - s / 2, 0, width)
@@ -432,11 +435,18 @@ def _normals(points: wp.array(dtype=wp.vec3), dist: wp.array(dtype=wp.int32), ii
 
 
 class _Engine(ChunkedEngine):
-    def run(self, points: Any, prm: NormalParams) -> NormalResult:
+    def run(self, points: Any, prm: NormalParams, mask: Any = None) -> NormalResult:
         c = self.cache
         pts = as_organized(points)
         h, w = pts.shape[:2]
         n = h * w
+        if mask is None:
+            wanted = c.get("wanted_dummy", 1, wp.uint8)
+        else:
+            m = np.ascontiguousarray(np.asarray(mask, dtype=np.uint8))
+            if m.shape != (h, w):
+                raise InputError(f"normals: mask {m.shape} does not match points {(h, w)}")
+            wanted = to_device(c, "wanted", m.reshape(-1), wp.uint8)
         p_d = to_device(c, "points", pts.reshape(-1, 3), wp.vec3)
         lo = c.get("lo", 1, wp.vec3)
         hi = c.get("hi", 1, wp.vec3)
@@ -472,7 +482,8 @@ class _Engine(ChunkedEngine):
         normals = c.get("normals", n, wp.vec3)
         curvature = c.get("curvature", n, wp.float32)
         self._launch(_normals, n, [p_d, dist, ii, w, h, method, float(prm.smoothing_size),
-                                   int(prm.depth_dependent_smoothing), int(prm.smoothing_size), normals, curvature])
+                                   int(prm.depth_dependent_smoothing), int(prm.smoothing_size), wanted,
+                                   int(mask is None), normals, curvature])
         return NormalResult(to_host(normals, n).reshape(h, w, 3), to_host(curvature, n).reshape(h, w))
 
 
@@ -482,22 +493,27 @@ _ENGINES: dict[str, _Engine] = {}
 # ----------------------------------------------------------------------------- public API
 
 class NormalEstimation:
-    """``NormalEstimation(params, device)(points (H, W, 3)) -> NormalResult``."""
+    """``NormalEstimation(params, device)(points (H, W, 3), mask=None) -> NormalResult``.
+
+    ``mask`` (H, W) bool, optional: the pixels that want a normal (PCL's indices);
+    the others get NaN and cost nothing. The windows still read every pixel.
+    """
 
     def __init__(self, params: NormalParams | None = None, device: str | None = None, *,
                  _parallel: bool | None = None):
         self.params = params or NormalParams()
-        self.device = kernel_device(device)
+        self.device = resolve_device(device)
         self._engine = _Engine(self.device, _parallel)
 
-    def __call__(self, points: Any) -> NormalResult:
-        return self._engine.run(points, self.params)
+    def __call__(self, points: Any, mask: Any = None) -> NormalResult:
+        return self._engine.run(points, self.params, mask)
 
 
-def estimate_normals(points: Any, params: NormalParams | None = None, device: str | None = None) -> NormalResult:
+def estimate_normals(points: Any, params: NormalParams | None = None, device: str | None = None,
+                     mask: Any = None) -> NormalResult:
     """One-shot :class:`NormalEstimation` (buffers shared per device)."""
-    dev = kernel_device(device)
+    dev = resolve_device(device)
     eng = _ENGINES.get(dev)
     if eng is None:
         eng = _ENGINES[dev] = _Engine(dev)
-    return eng.run(points, params or NormalParams())
+    return eng.run(points, params or NormalParams(), mask)

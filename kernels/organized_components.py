@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import kernel_device
+from weldseam.kernels.device import resolve_device
 
 __all__ = ["OrganizedComponentParams", "OrganizedComponentResult", "OrganizedConnectedComponents",
            "organized_components"]
@@ -85,7 +85,7 @@ class OrganizedConnectedComponents:
     def __init__(self, params: OrganizedComponentParams | None = None, device: str | None = None, *,
                  _parallel: bool | None = None):
         self.params = params or OrganizedComponentParams()
-        self.device = kernel_device(device)
+        self.device = resolve_device(device)
         self._engine = _engine(self.device, _parallel)
 
     def __call__(self, points: Any, mask: Any = None) -> OrganizedComponentResult:
@@ -95,7 +95,7 @@ class OrganizedConnectedComponents:
 def organized_components(points: Any, mask: Any = None, params: OrganizedComponentParams | None = None,
                          device: str | None = None) -> OrganizedComponentResult:
     """One-shot :class:`OrganizedConnectedComponents` (buffers shared per device)."""
-    dev = kernel_device(device)
+    dev = resolve_device(device)
     eng = _ENGINES.get(dev)
     if eng is None:
         eng = _ENGINES[dev] = _engine(dev)

@@ -22,10 +22,10 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, as_points, chunk_size, kernel_device, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, as_points, chunk_size, to_device, to_host
 from weldseam.kernels._funcs import FLT_MAX, finite3
 from weldseam.kernels._grid import CellGrid, GridView, cell_of_key, column_window, query_cell
-from weldseam.kernels.device import warp
+from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
 wp.set_module_options({"enable_backward": False})  # forward-only kernels: half the code to compile
@@ -268,7 +268,7 @@ _ENGINES: dict[str, _Engine] = {}
 
 
 def _engine(device: str | None) -> _Engine:
-    dev = kernel_device(device)
+    dev = resolve_device(device)
     eng = _ENGINES.get(dev)
     if eng is None:
         eng = _ENGINES[dev] = _Engine(dev)
@@ -287,7 +287,7 @@ class CentroidShift:
     def __init__(self, params: CentroidShiftParams | None = None, device: str | None = None, *,
                  _parallel: bool | None = None):
         self.params = params or CentroidShiftParams()
-        self.device = kernel_device(device)
+        self.device = resolve_device(device)
         self._engine = _Engine(self.device, _parallel)
 
     def __call__(self, queries: Any, targets: Any = None) -> CentroidShiftResult:

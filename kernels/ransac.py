@@ -40,9 +40,9 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels import _reference_ransac as R
-from weldseam.kernels._arrays import ChunkedEngine, as_points, kernel_device, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, as_points, to_device, to_host
 from weldseam.kernels._funcs import finite3
-from weldseam.kernels.device import warp
+from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
 wp.set_module_options({"enable_backward": False})  # forward-only kernels: half the code to compile
@@ -540,7 +540,7 @@ _ENGINES: dict[str, _Engine] = {}
 def _fit(kind: str, points: Any, normals: Any, params: RansacParams | None, mask: Any, device: str | None
          ) -> RansacResult:
     prm = params or RansacParams()
-    dev = kernel_device(device)
+    dev = resolve_device(device)
     eng = _ENGINES.get(dev)
     if eng is None:
         eng = _ENGINES[dev] = _Engine(dev)

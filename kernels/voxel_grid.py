@@ -33,10 +33,10 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, as_points, kernel_device, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, as_points, to_device, to_host
 from weldseam.kernels._funcs import FLT_MAX, cell_coord, finite3
 from weldseam.kernels._sort import bit_width, sort_pairs
-from weldseam.kernels.device import warp
+from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
 wp.set_module_options({"enable_backward": False})  # forward-only kernels: half the code to compile
@@ -578,7 +578,7 @@ class VoxelGrid:
     def __init__(self, params: VoxelGridParams | None = None, device: str | None = None, *,
                  _parallel: bool | None = None):
         self.params = params or VoxelGridParams()
-        self.device = kernel_device(device)
+        self.device = resolve_device(device)
         self._engine = _Engine(self.device, _parallel)
 
     def __call__(self, points: Any) -> VoxelResult:
@@ -593,4 +593,4 @@ def voxel_downsample(points: Any, leaf_size: float = 0.005, device: str | None =
     Buffers are shared per device between calls of this function.
     """
     prm = VoxelGridParams(leaf_size, min_points_per_voxel)
-    return _engine(kernel_device(device)).run(points, prm.leaf_size, int(prm.min_points_per_voxel))
+    return _engine(resolve_device(device)).run(points, prm.leaf_size, int(prm.min_points_per_voxel))

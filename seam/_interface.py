@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from weldseam.kernels import CentroidShift, CentroidShiftParams, nearest_neighbor
+from weldseam.kernels import CentroidShift, CentroidShiftParams, nearest_neighbor, voxel_downsample
 
 OCCLUSION_COS = 0.8  # the other half within ~37 degrees of straight behind
 
@@ -60,9 +60,7 @@ def rim_candidates(part, other, normals_flat: np.ndarray, params, footprint: flo
     p = part.points
     # Most of a half is far from the other: a coarse look at the other half's voxels
     # (few targets per cell) finds the band near it before the exact search.
-    from weldseam.kernels import voxel_downsample
-
-    leaf = 0.006
+    leaf = params.interface.coarse_leaf
     coarse = voxel_downsample(other.points, leaf_size=leaf, device=device).centroids
     dc, _ = nearest_neighbor(p, coarse, params.interface.max_gap + leaf, device=device)
     band = np.isfinite(dc)

@@ -11,7 +11,7 @@ The objects on the table are split into parts where the surface is broken:
 
 These barrier pixels are removed and the rest falls into connected components
 (organized Euclidean components: image neighbours joined when closer than
-``JUMP_FACTOR`` pixel footprints in 3-D; the organized counterpart of the paper's
+``cluster.jump_factor`` pixel footprints in 3-D; the organized counterpart of the paper's
 voxel clustering, which at 8 mm merges the halves where a curved cut brings them
 within a few millimetres). The workpiece is the pair of components with the
 longest stretch within ``max_gap`` of each other (clutter stands alone); every
@@ -26,11 +26,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from weldseam.cloud.pixels import dilate
 from weldseam.kernels import OrganizedComponentParams, nearest_neighbor, organized_components
+from weldseam.kernels.depth_discontinuities import DepthDiscontinuityParams, depth_discontinuities
 
-JUMP_FACTOR = 2.5        # pixel footprints: farther apart is a depth discontinuity
 CONCAVE_MIN_TURN = 0.35  # |n+ - n-| of a crease (about 20 degrees)
-STRIDE = 4               # query subsampling when measuring how long two parts face each other
 
 
 @dataclass
@@ -40,10 +40,6 @@ class Part:
     pixels: np.ndarray
     points: np.ndarray
 
-    @property
-    def centroid(self) -> np.ndarray:
-        return self.points.mean(axis=0)
-
 
 @dataclass
 class Workpiece:
@@ -51,7 +47,6 @@ class Workpiece:
     reason: str = ""
     joint: str = "butt"
     barrier: np.ndarray | None = None
-    components: int = 0
     objects: list | None = None
     jumps: np.ndarray | None = None
     concave: np.ndarray | None = None
@@ -60,13 +55,12 @@ class Workpiece:
 
 
 def depth_jumps(points: np.ndarray, valid: np.ndarray, mask: np.ndarray, focal: float,
-                factor: float = JUMP_FACTOR, device: str | None = "cpu") -> np.ndarray:
+                factor: float, device: str | None = "cpu") -> np.ndarray:
     """Pixels of ``mask`` on either side of a depth discontinuity
     (slope-aware: :mod:`weldseam.kernels.depth_discontinuities`)."""
-    from weldseam.kernels.depth_discontinuities import DepthDiscontinuityParams, depth_discontinuities
-
+    near_mask = dilate(mask, 1)  # a jump marks both of its pixels: one may lie just outside
     return depth_discontinuities(DepthDiscontinuityParams(focal=focal, jump_factor=factor), device).jumps(
-        points, valid) & mask
+        points, valid, where=near_mask) & mask
 
 
 def concave_creases(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, mask: np.ndarray,
@@ -106,7 +100,7 @@ def concave_creases(points: np.ndarray, normals: np.ndarray, candidates: np.ndar
     return out
 
 
-def _best_pair(flat: np.ndarray, members: list[np.ndarray], reach: float, min_fraction: float,
+def _best_pair(flat: np.ndarray, members: list[np.ndarray], reach: float, min_fraction: float, stride: int,
                device: str | None) -> tuple[int, int, int] | None:
     """The pair of components with most points within ``reach`` of the other: (strength, i, j)."""
     best = None
@@ -115,10 +109,10 @@ def _best_pair(flat: np.ndarray, members: list[np.ndarray], reach: float, min_fr
             si, sj = len(members[i]), len(members[j])
             if min(si, sj) < min_fraction * max(si, sj):
                 continue
-            # Every STRIDE-th point asks: the count is a measure of length, not an exact figure.
-            di, _ = nearest_neighbor(flat[members[i][::STRIDE]], flat[members[j]], reach, device=device)
-            dj, _ = nearest_neighbor(flat[members[j][::STRIDE]], flat[members[i]], reach, device=device)
-            strength = STRIDE * int(np.isfinite(di).sum() + np.isfinite(dj).sum())
+            # Every stride-th point asks: the count is a measure of length, not an exact figure.
+            di, _ = nearest_neighbor(flat[members[i][::stride]], flat[members[j]], reach, device=device)
+            dj, _ = nearest_neighbor(flat[members[j][::stride]], flat[members[i]], reach, device=device)
+            strength = stride * int(np.isfinite(di).sum() + np.isfinite(dj).sum())
             if strength > 0 and (best is None or strength > best[0]):
                 best = (strength, i, j)
     return best
@@ -129,7 +123,8 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
     n_obj = int(object_mask.sum())
     if n_obj < params.cluster.min_cluster_size:
         return Workpiece([], "nothing stands on the table")
-    jumps = depth_jumps(points, valid, object_mask, focal, device=device)
+    jump_factor = params.cluster.jump_factor
+    jumps = depth_jumps(points, valid, object_mask, focal, jump_factor, device=device)
     concave = concave_creases(points, normals, hc_edges, object_mask, focal)
     barrier = jumps | concave
     flat = points.reshape(-1, 3)
@@ -138,7 +133,7 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
     min_strength = max(8, int(params.interface.min_seam_length * focal / float(np.median(flat[object_mask.reshape(-1), 2]))))
 
     def components(mask: np.ndarray, min_size: int) -> list[np.ndarray]:
-        join = OrganizedComponentParams(distance_threshold=0.0, depth_factor=JUMP_FACTOR / focal,
+        join = OrganizedComponentParams(distance_threshold=0.0, depth_factor=jump_factor / focal,
                                         connectivity=8, min_size=min_size)
         comps = organized_components(points, mask, join, device=device)
         labels = comps.labels.reshape(-1)
@@ -153,22 +148,22 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
     # Two parts facing each other across a gap, split where the surface breaks.
     cores = components(object_mask & ~barrier, params.cluster.min_cluster_size)
     reach = max_gap + 2.0 * z / focal
-    pair = _best_pair(flat, cores, reach, min_fraction, device)
+    pair = _best_pair(flat, cores, reach, min_fraction, params.cluster.facing_stride, device)
     if pair is not None and pair[0] >= min_strength:
         found = (cores[pair[1]], cores[pair[2]])
     if found is None:
-        return Workpiece([], "no two parts face each other", barrier=barrier, components=len(objects),
+        return Workpiece([], "no two parts face each other", barrier=barrier,
                          objects=objects, jumps=jumps, concave=concave)
     core_a, core_b = found
     # Every other object pixel joins the nearer core (the rims removed as barrier come back).
     in_core = np.zeros(object_mask.size, dtype=bool)
     in_core[core_a] = in_core[core_b] = True
     rest = np.flatnonzero(object_mask.reshape(-1) & ~in_core)
-    claim = (2.0 + JUMP_FACTOR) * z / focal + 0.002
+    claim = (2.0 + jump_factor) * z / focal + 0.002
     da, _ = nearest_neighbor(flat[rest], flat[core_a], claim, device=device)
     db, _ = nearest_neighbor(flat[rest], flat[core_b], claim, device=device)
     to_a = np.isfinite(da) & (da <= db)
     to_b = np.isfinite(db) & (db < da)
     pa = np.sort(np.concatenate([core_a, rest[to_a]]))
     pb = np.sort(np.concatenate([core_b, rest[to_b]]))
-    return Workpiece([Part(pa, flat[pa]), Part(pb, flat[pb])], barrier=barrier, components=len(objects))
+    return Workpiece([Part(pa, flat[pa]), Part(pb, flat[pb])], barrier=barrier)

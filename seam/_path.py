@@ -24,12 +24,12 @@ import numpy as np
 from weldseam.kernels import nearest_neighbor, voxel_downsample
 
 
-@dataclass
-class WeldPath:
-    points: np.ndarray       # (K, 3) ordered start -> end, `spacing` apart
-    torch_dir: np.ndarray    # (K, 3) unit
-    length: float            # m
-    n_segments: int          # pieces of the seam found (the longest is `points`)
+@dataclass(frozen=True)
+class SurfaceSamples:
+    """Points (n, 3) of one side of the joint and their normals (n, 3), NaN unknown."""
+
+    points: np.ndarray
+    normals: np.ndarray
 
 
 def seam_centres(ca, cb, pairs, device: str | None) -> tuple[np.ndarray, np.ndarray]:

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from weldseam.kernels import OrganizedComponentParams, RansacParams, fit_plane, organized_components
+from weldseam.kernels.depth_discontinuities import DepthDiscontinuityParams, depth_discontinuities
 
 
 @dataclass(frozen=True)
@@ -33,9 +34,6 @@ class Support:
     table_mask: np.ndarray
     object_mask: np.ndarray
 
-    def sigma(self, z: np.ndarray) -> np.ndarray:
-        return self.noise_k * z * z
-
 
 def _refit(points: np.ndarray) -> np.ndarray:
     """Least-squares plane: the smallest eigenvector of the 3 x 3 covariance."""
@@ -47,14 +45,16 @@ def _refit(points: np.ndarray) -> np.ndarray:
 
 
 def _support_plane(points: np.ndarray, threshold: float, iterations: int, device: str | None,
-                   max_planes: int = 3, min_fraction: float = 0.05) -> np.ndarray | None:
+                   rival_angle: float, rival_fraction: float, max_planes: int = 3,
+                   min_fraction: float = 0.05) -> np.ndarray | None:
     """The table among the large planes in view: (a, b, c, d), normal towards the camera.
 
     Sequential RANSAC finds up to ``max_planes`` planes holding at least
     ``min_fraction`` of the pixels each. A floor seen past the table can be as
     large, and parallel to it; the table is the nearest (smallest ``d``) of the
-    parallel planes holding at least 40 % as many pixels as the largest (plates
-    lying on the table are parallel too, and nearer, but much smaller).
+    planes within ``rival_angle`` degrees of the largest that hold at least
+    ``rival_fraction`` as many pixels (plates lying on the table are parallel too,
+    and nearer, but much smaller).
     """
     remaining = np.ones(len(points), dtype=bool)
     planes = []
@@ -74,31 +74,36 @@ def _support_plane(points: np.ndarray, threshold: float, iterations: int, device
     if not planes:
         return None
     most, dominant = planes[0]
-    # Comparable in size and parallel: a floor seen past the table (take the nearer), not
-    # plates lying on it (much smaller: keep the table).
-    rivals = [p for n, p in planes if abs(float(p[:3] @ dominant[:3])) > np.cos(np.radians(15.0))
-              and n >= 0.4 * most]
+    parallel = np.cos(np.radians(rival_angle))
+    rivals = [p for n, p in planes if abs(float(p[:3] @ dominant[:3])) > parallel and n >= rival_fraction * most]
     return min(rivals, key=lambda p: p[3])
+
+
+def _signed_height(points: np.ndarray, plane: np.ndarray) -> np.ndarray:
+    """``n . p + d`` per point, float32, without a BLAS call (a BLAS pool on a 2-core
+    machine spins a second thread for this and costs more than the product)."""
+    a, b, c, d = (np.float32(v) for v in plane)
+    return points[..., 0] * a + points[..., 1] * b + points[..., 2] * c + d
 
 
 def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | None) -> Support | None:
     """Fit the table plane of an organized cloud ``points (H, W, 3)``; None if there is none."""
     z = points[..., 2]
-    pv = points[valid]
-    if len(pv) < 500:
-        return None
-    zmed = float(np.median(pv[:, 2]))
     # The table dominates the IMAGE, not 3-D space (a far floor has more square metres
     # in view): RANSAC runs on a uniform pixel subsample, not on voxels.
     step = max(1, int(np.sqrt(valid.size / 20000)))
+    if np.count_nonzero(valid) < 500:
+        return None
     sub = points[::step, ::step][valid[::step, ::step]]
-    coarse = sub if len(sub) >= 500 else pv
+    coarse = sub if len(sub) >= 500 else points[valid]
+    zmed = float(np.median(coarse[:, 2]))
     thr0 = params.table.distance_threshold or max(0.004, 0.008 * zmed)
-    plane = _support_plane(coarse, thr0, params.table.max_iterations, device)
+    plane = _support_plane(coarse, thr0, params.table.max_iterations, device, params.table.rival_angle,
+                           params.table.rival_fraction)
     if plane is None:
         return None
     # The refits and the noise estimate need tens of thousands of points, not all of them.
-    fine = max(1, int(np.sqrt(valid.size / 80000)))
+    fine = max(1, int(np.sqrt(valid.size / 40000)))
     p64 = points[::fine, ::fine][valid[::fine, ::fine]].astype(np.float64)
     for _ in range(2):
         h = p64 @ plane[:3] + plane[3]
@@ -120,10 +125,8 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
         plane = _refit(p64[near])
         if plane[3] < 0:
             plane = -plane
-    height = np.full(z.shape, np.nan, dtype=np.float32)
-    n32 = plane[:3].astype(np.float32)
-    height[valid] = pv @ n32 + np.float32(plane[3])
-    sig = np.where(valid, k * np.nan_to_num(z) ** 2, np.inf)
+    height = np.where(valid, _signed_height(points, plane), np.float32(np.nan))
+    sig = np.where(valid, np.float32(k) * np.nan_to_num(z) ** 2, np.float32(np.inf))
     seed_thr = np.maximum(params.table.seed_sigma * sig, 2.0 * params.table.min_height)
     grow_thr = np.maximum(params.table.grow_sigma * sig, params.table.min_height)
     with np.errstate(invalid="ignore"):
@@ -142,8 +145,9 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
     comps = organized_components(points, grow, OrganizedComponentParams(distance_threshold=0.0,
                                  depth_factor=0.02, connectivity=8), device=device)
     labels = comps.labels
-    seeded = np.unique(labels[seed & (labels >= 0)])
-    objects = np.isin(labels, seeded) & (labels >= 0)
+    seeded = np.zeros(max(len(comps.sizes), 1), dtype=bool)
+    seeded[labels[seed & (labels >= 0)]] = True
+    objects = (labels >= 0) & seeded[np.maximum(labels, 0)]
     return Support(plane=plane, noise_k=k, height=height, table_mask=table & ~objects, object_mask=objects)
 
 
@@ -182,19 +186,18 @@ def _over_table(points: np.ndarray, plane: np.ndarray, table: np.ndarray, height
     e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(n, e1)
-    tp = points[table]
-    if len(tp) < 50:
+    on_table = np.flatnonzero(table.reshape(-1))
+    if len(on_table) < 50:
         return candidates.copy()
-    step = max(1, len(tp) // 5000)
-    tp = tp[::step].astype(np.float64)
+    flat = points.reshape(-1, 3)
+    tp = flat[on_table[::max(1, len(on_table) // 5000)]].astype(np.float64)
     # Coarse cells (1 cm) keep the hull small; the outline is what matters.
-    xy = np.round(np.stack([tp @ e1, tp @ e2], axis=1) / 0.01) * 0.01
+    xy = np.round(_in_plane(tp, e1, e2) / 0.01) * 0.01
     hull = _hull(xy)
     if len(hull) < 3:
         return candidates.copy()
     idx = np.flatnonzero(candidates.reshape(-1))
-    p = points.reshape(-1, 3)[idx].astype(np.float64)
-    q = np.stack([p @ e1, p @ e2], axis=1)
+    q = _in_plane(flat[idx].astype(np.float64), e1, e2)
     inside = np.ones(len(q), dtype=bool)
     for a, b in zip(hull, np.roll(hull, -1, axis=0)):
         inside &= (b[0] - a[0]) * (q[:, 1] - a[1]) - (b[1] - a[1]) * (q[:, 0] - a[0]) >= -0.01
@@ -204,10 +207,15 @@ def _over_table(points: np.ndarray, plane: np.ndarray, table: np.ndarray, height
     return out.reshape(table.shape)
 
 
+def _in_plane(p: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
+    """Coordinates (n, 2) of ``p (n, 3)`` along ``e1``, ``e2`` (elementwise: no BLAS pool)."""
+    x = p[:, 0] * e1[0] + p[:, 1] * e1[1] + p[:, 2] * e1[2]
+    y = p[:, 0] * e2[0] + p[:, 1] * e2[1] + p[:, 2] * e2[2]
+    return np.stack([x, y], axis=1)
+
+
 def remove_flying_pixels(points: np.ndarray, valid: np.ndarray, footprint_factor: float, focal: float,
                          min_neighbors: int = 3, device: str | None = "cpu") -> np.ndarray:
     """Mask of valid pixels that are not flying pixels (:mod:`weldseam.kernels.depth_discontinuities`)."""
-    from weldseam.kernels.depth_discontinuities import DepthDiscontinuityParams, depth_discontinuities
-
     prm = DepthDiscontinuityParams(focal=focal, footprint_factor=footprint_factor, min_neighbors=min_neighbors)
     return depth_discontinuities(prm, device).surface(points, valid)

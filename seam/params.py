@@ -40,6 +40,25 @@ class TableStage:
     """Floor (m) of the grow threshold, whatever the noise estimate says."""
     max_object_height: float = 0.6
     """Taller things (walls, people) are not on the table (m)."""
+    rival_angle: float = 15.0
+    """Planes within this angle (deg) of the largest are parallel to it (a floor seen past the table)."""
+    rival_fraction: float = 0.4
+    """A parallel plane nearer than the largest is the table when it holds at least this fraction
+    of the largest plane's pixels (plates lying on the table hold far fewer)."""
+
+
+@dataclass(frozen=True)
+class SensorStage:
+    flying_pixel_factor: float = 4.0
+    """A pixel with fewer than 3 of its 8 neighbours within this many pixel footprints in 3-D
+    is a flying pixel (a mixed return at a depth edge) and is dropped."""
+    fallback_focal: float = 525.0
+    """Focal length (px) assumed when the frame carries no intrinsics and none can be estimated
+    (a Kinect's, the most common sensor of recorded clouds)."""
+    roi_margin: int = 0
+    """Pixels kept around the objects on the table when the later stages crop the frame to them.
+    auto: twice the normal window plus 8 px, so windows and edge stencils see the same pixels
+    as on the whole frame."""
 
 
 @dataclass(frozen=True)
@@ -48,6 +67,12 @@ class ClusterStage:
     """Parts of fewer pixels are noise."""
     min_part_fraction: float = 0.1
     """A workpiece half has at least this fraction of the larger half's points."""
+    jump_factor: float = 2.5
+    """Image neighbours farther apart in 3-D than this many pixel footprints are on two sides
+    of a depth discontinuity: they neither join one part nor count as one surface."""
+    facing_stride: int = 4
+    """Every this-many-th point of a part asks how near the other part is when measuring how
+    long two parts face each other (a length estimate, not an exact count)."""
 
 
 @dataclass(frozen=True)
@@ -85,6 +110,12 @@ class InterfaceStage:
     face it across the gap (cut faces) and are not on the interface edge (deg)."""
     min_seam_length: float = 0.02
     """A seam shorter than this (m) is no seam."""
+    coarse_leaf: float = 0.006
+    """Voxel leaf (m) of the other half's coarse copy that finds the band near it before the
+    exact search."""
+    rim_slack: float = 0.75
+    """Reported seam points lie at most this fraction of the band behind the locally closest
+    row of the rim (the path uses the whole band, to have samples enough)."""
 
 
 @dataclass(frozen=True)
@@ -103,6 +134,7 @@ class PathStage:
 class SeamParams:
     """The whole pipeline's parameters. Immutable; derive variants with ``replace``."""
 
+    sensor: SensorStage = field(default_factory=SensorStage)
     table: TableStage = field(default_factory=TableStage)
     cluster: ClusterStage = field(default_factory=ClusterStage)
     normals: NormalStage = field(default_factory=NormalStage)

@@ -1,7 +1,26 @@
 """The seam pipeline: one frame in, seam points and an ordered weld path out.
 
-``SeamExtractor(params, device)(frame) -> SeamResult``. The stages, with the
-paper's branches:
+``SeamExtractor(params, device)(frame) -> SeamResult``. The stages run top to
+bottom in :meth:`SeamExtractor._organized`, each timed under its name:
+
+=================  =========================================  ==================================
+stage              the paper's step                           module, on which pixels
+=================  =========================================  ==================================
+``flying_pixels``  (sensor clean-up, before branch 1)         ``_support``, whole frame
+``support_plane``  branch 1: RANSAC segmentation of the       ``_support``, whole frame
+                   workpiece from the table (plane model)
+``roi``            (ours) crop to the objects on the table    ``_roi``
+``normals``        branch 2: surface normals                  kernels, crop
+``edges``          branch 2: normal-Sobel high-curvature      kernels, crop
+                   edges (OrganizedEdgeFromNormals)
+``parts``          branch 1: Euclidean clustering into the    ``_parts``, crop
+                   two halves; their facing sides
+``interface``      branch 2: edges near the other half,       ``_interface``, object points
+                   centroid-shift classification
+``path``           (ours) the weld path through both rims     ``_path``
+``torch``          (ours) torch directions                    ``_path``
+``contact``        (ours) one object, no gap: contact line    ``_contact``, crop
+=================  =========================================  ==================================
 
 - branch 1: support plane by RANSAC (on a uniform pixel subsample) and the
   objects on it; Euclidean components of the organized cloud, split where the
@@ -23,6 +42,17 @@ from typing import Any
 import numpy as np
 
 from weldseam.cloud.frame import CameraIntrinsics, Frame
+from weldseam.cloud.pixels import dilate
+from weldseam.kernels import (EDGELABEL_HIGH_CURVATURE, EdgeParams, NormalParams, detect_edges, estimate_normals,
+                              nearest_neighbor, resolve_device)
+from weldseam.seam._contact import find_contact
+from weldseam.seam._interface import mutual_pairs, rim_candidates, rim_proper
+from weldseam.seam._parts import find_workpiece
+from weldseam.seam._path import (SurfaceSamples, fit_path, gap_along, seam_centres, select_on_path,
+                                 torch_directions, trim_to_pairs)
+from weldseam.seam._roi import workpiece_roi
+from weldseam.seam._support import find_support, remove_flying_pixels
+from weldseam.seam._unorganized import extract_unorganized
 from weldseam.seam.params import SeamParams
 
 
@@ -68,7 +98,7 @@ class SeamResult:
         return out
 
 
-RIM_SLACK = 0.75  # of the band: how far behind the locally closest row a reported seam point may lie
+EDGE_STENCIL_REACH = 6  # px: Gaussian (2) + Sobel (1) + non-maximum suppression (1), and 2 to spare
 
 
 class _Timer:
@@ -94,8 +124,6 @@ class SeamExtractor:
     """
 
     def __init__(self, params: SeamParams | None = None, device: str | None = "cpu"):
-        from weldseam.kernels import resolve_device
-
         self.params = params or SeamParams()
         self.device = resolve_device(device)
 
@@ -105,84 +133,48 @@ class SeamExtractor:
         if frame.n_valid == 0:
             return SeamResult("no_seam", "the cloud has no valid points", timings_ms=timer.total(), **meta)
         if not frame.organized:
-            from weldseam.seam._unorganized import extract_unorganized
-
             return extract_unorganized(frame, self.params, self.device, timer, meta)
         return self._organized(frame, timer, meta)
 
-    # -- one object holding both halves ------------------------------------------------------
-    def _contact(self, points, work, normals, noise_k, focal, timer, meta, dbg, fail) -> SeamResult:
-        from weldseam.seam._contact import find_contact
-        from weldseam.seam._path import torch_directions
-
-        p = self.params
-        line = find_contact(points, work.objects, work.jumps, work.concave, normals, noise_k, focal, p,
-                            self.device)
-        timer.lap("contact")
-        if line is None:
-            return fail(work.reason or "one part only")
-        path = line.path
-        flat = points.reshape(-1, 3)
-        obj = flat[line.pixels].astype(np.float64)
-        footprint = float(np.median(obj[:, 2])) / focal
-        margin = max(0.002, 0.75 * footprint)
-        from weldseam.kernels import nearest_neighbor
-
-        d, _ = nearest_neighbor(obj, path, margin, device=self.device)
-        near = np.isfinite(d)
-        seam_points = obj[near]
-        normals_flat = normals.reshape(-1, 3)[line.pixels][near]
-
-        class _Side:  # torch direction: the mean surface normal around the contact line
-            def __init__(self, pts, nrm):
-                self.points, self.normals = pts, nrm
-
-        side = _Side(seam_points, normals_flat)
-        torch = torch_directions(path, side, side, radius=max(3 * margin, 0.006), device=self.device)
-        length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
-        timer.lap("path")
-        dbg["centres"] = line.marks
-        return SeamResult("ok", seam_points=seam_points, seam_side=np.zeros(len(seam_points), np.int8),
-                          path=path, torch_dir=torch, length_m=length, gap_m=0.0, joint=line.kind,
-                          timings_ms=timer.total(), debug=dbg, **meta)
-
     # -- organized clouds -------------------------------------------------------------------
     def _organized(self, frame: Frame, timer: _Timer, meta: dict) -> SeamResult:
-        from weldseam.kernels import (EDGELABEL_HIGH_CURVATURE, EdgeParams, NormalParams, detect_edges,
-                                      estimate_normals)
-        from weldseam.seam._interface import mutual_pairs, rim_candidates, rim_proper
-        from weldseam.seam._parts import find_workpiece
-        from weldseam.seam._path import (fit_path, gap_along, seam_centres, select_on_path, torch_directions,
-                                         trim_to_pairs)
-        from weldseam.seam._support import find_support, remove_flying_pixels
-
         p = self.params
         dbg: dict[str, Any] = {}
 
         def fail(reason: str) -> SeamResult:
             return SeamResult("no_seam", reason, timings_ms=timer.total(), debug=dbg, **meta)
 
+        # Sensor clean-up: finite pixels that are not mixed returns at a depth edge.
         points = frame.points
         intr = frame.intrinsics or CameraIntrinsics.estimate(points)
-        focal = 0.5 * (intr.fx + intr.fy) if intr else 525.0
+        focal = 0.5 * (intr.fx + intr.fy) if intr else p.sensor.fallback_focal
         valid = np.isfinite(points).all(axis=-1)
-        valid = remove_flying_pixels(points, valid, footprint_factor=4.0, focal=focal, device=self.device)
+        valid = remove_flying_pixels(points, valid, footprint_factor=p.sensor.flying_pixel_factor, focal=focal,
+                                     device=self.device)
         timer.lap("flying_pixels")
 
+        # Branch 1: the table and what stands on it.
         support = find_support(points, valid, p, self.device)
         timer.lap("support_plane")
         if support is None:
             return fail("no support plane (table) in view")
-        obj = support.object_mask
-        dbg["object_mask"] = obj
-        if obj.sum() < p.cluster.min_cluster_size:
+        if np.count_nonzero(support.object_mask) < p.cluster.min_cluster_size:
             return fail("nothing stands on the table")
-        z_obj = float(np.median(points[..., 2][obj]))
-        footprint = z_obj / focal
+        dbg["object_mask"] = support.object_mask
 
-        smoothing = p.normals.smoothing_size or float(np.clip(0.005 / footprint, 3.0, 10.0))
+        # From here on only the objects' rectangle matters.
+        smoothing = self._smoothing(points, support.object_mask, focal)
+        margin = p.sensor.roi_margin or int(2 * np.ceil(smoothing)) + 8
+        roi = workpiece_roi(support.object_mask, margin)
+        dbg["roi"] = roi
+        points, valid, obj = roi.crop(points), roi.crop(valid), roi.crop(support.object_mask)
+        timer.lap("roi")
+
+        # Branch 2: normals and normal-Sobel edges (the crop's).
+        # Normals where anything reads them: the objects and the reach of the edge stencils.
         nres = estimate_normals(points, NormalParams(method=p.normals.method, smoothing_size=smoothing,
-                                max_depth_change_factor=p.normals.max_depth_change_factor), device=self.device)
+                                max_depth_change_factor=p.normals.max_depth_change_factor), device=self.device,
+                                mask=dilate(obj, EDGE_STENCIL_REACH))
         timer.lap("normals")
         edges = detect_edges(points, nres.normals, EdgeParams(hc_canny_low=p.edges.hc_canny_low,
                              hc_canny_high=p.edges.hc_canny_high, depth_discontinuity=p.edges.depth_discontinuity,
@@ -190,15 +182,29 @@ class SeamExtractor:
         timer.lap("edges")
         dbg["edges"] = edges.labels
         hc = (edges.labels & EDGELABEL_HIGH_CURVATURE) != 0
+
+        # Branch 1: the two halves.
         work = find_workpiece(points, valid, obj, nres.normals, hc, focal, p, self.device)
         timer.lap("parts")
-        dbg["parts"] = [pt.pixels for pt in work.parts]
+        dbg["parts"] = [roi.to_frame(pt.pixels) for pt in work.parts]
         dbg["barrier"] = work.barrier
         if len(work.parts) < 2:
             if not work.objects:
                 return fail(work.reason or "one part only")
             return self._contact(points, work, nres.normals, support.noise_k, focal, timer, meta, dbg, fail)
-        normals_flat = nres.normals.reshape(-1, 3)
+        return self._interface(work, nres.normals, focal, timer, meta, dbg, fail)
+
+    def _smoothing(self, points: np.ndarray, object_mask: np.ndarray, focal: float) -> float:
+        """Normal window (px): the parameter, or 5 mm on the objects' surface (3-10 px)."""
+        if self.params.normals.smoothing_size:
+            return self.params.normals.smoothing_size
+        z_obj = float(np.median(points[..., 2][object_mask]))
+        return float(np.clip(0.005 / (z_obj / focal), 3.0, 10.0))
+
+    # -- two halves facing each other across a gap -----------------------------------------
+    def _interface(self, work, normals, focal, timer, meta, dbg, fail) -> SeamResult:
+        p = self.params
+        normals_flat = normals.reshape(-1, 3)
         a, b = work.parts
         # From here on the pixel footprint is the workpiece's own, not the scene's.
         footprint = float(np.median(np.concatenate([a.points[:, 2], b.points[:, 2]]))) / focal
@@ -227,7 +233,8 @@ class SeamExtractor:
         margin = max(0.0015, 0.5 * footprint)
         # Reported points: the rim proper in a stricter sense (the path used a looser one
         # to have samples enough), so that the row behind the rim stays out.
-        ra, rb = rim_proper(ca, rim_radius, slack=RIM_SLACK * band), rim_proper(cb, rim_radius, slack=RIM_SLACK * band)
+        strict = p.interface.rim_slack * band
+        ra, rb = rim_proper(ca, rim_radius, slack=strict), rim_proper(cb, rim_radius, slack=strict)
         seam_a = select_on_path(ra, path, local_gap, margin, self.device)
         seam_b = select_on_path(rb, path, local_gap, margin, self.device)
         seam_points = np.concatenate([ra.points[seam_a], rb.points[seam_b]]).astype(np.float64)
@@ -238,3 +245,29 @@ class SeamExtractor:
         return SeamResult("ok", seam_points=seam_points, seam_side=side, path=path, torch_dir=torch,
                           length_m=length, gap_m=gap, joint=work.joint, timings_ms=timer.total(),
                           debug=dbg | {"pieces": pieces}, **meta)
+
+    # -- one object holding both halves ------------------------------------------------------
+    def _contact(self, points, work, normals, noise_k, focal, timer, meta, dbg, fail) -> SeamResult:
+        p = self.params
+        line = find_contact(points, work.objects, work.jumps, work.concave, normals, noise_k, focal, p,
+                            self.device)
+        timer.lap("contact")
+        if line is None:
+            return fail(work.reason or "one part only")
+        path = line.path
+        flat = points.reshape(-1, 3)
+        obj = flat[line.pixels].astype(np.float64)
+        footprint = float(np.median(obj[:, 2])) / focal
+        margin = max(0.002, 0.75 * footprint)
+        d, _ = nearest_neighbor(obj, path, margin, device=self.device)
+        near = np.isfinite(d)
+        seam_points = obj[near]
+        # Torch direction: the mean surface normal around the contact line, both "halves" alike.
+        side = SurfaceSamples(seam_points, normals.reshape(-1, 3)[line.pixels][near])
+        torch = torch_directions(path, side, side, radius=max(3 * margin, 0.006), device=self.device)
+        length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+        timer.lap("path")
+        dbg["centres"] = line.marks
+        return SeamResult("ok", seam_points=seam_points, seam_side=np.zeros(len(seam_points), np.int8),
+                          path=path, torch_dir=torch, length_m=length, gap_m=0.0, joint=line.kind,
+                          timings_ms=timer.total(), debug=dbg, **meta)

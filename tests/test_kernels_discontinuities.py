@@ -26,8 +26,9 @@ def _step_scene():
     return depth_to_points(depth, k), k
 
 
-@pytest.mark.parametrize("device", DEVICES)
-def test_stencils_match_the_references(device, kinect_clouds):
+@pytest.mark.parametrize("device,parallel", [("cpu", False), ("cpu", True),
+                                             pytest.param("cuda:0", None, marks=pytest.mark.cuda)])
+def test_stencils_match_the_references(device, parallel, kinect_clouds):
     pts, k = _step_scene()
     clouds = [(pts, k.fx)]
     from weldseam.cloud import read_cloud
@@ -36,10 +37,20 @@ def test_stencils_match_the_references(device, kinect_clouds):
     clouds.append((f.points, f.intrinsics.fx))
     for points, focal in clouds:
         valid = np.isfinite(points).all(-1)
-        dd = DepthDiscontinuities(DepthDiscontinuityParams(focal=focal), device)
+        dd = DepthDiscontinuities(DepthDiscontinuityParams(focal=focal), device, _parallel=parallel)
         surface = dd.surface(points, valid)
         np.testing.assert_array_equal(surface, surface_reference(points, valid, focal))
-        np.testing.assert_array_equal(dd.jumps(points, surface), jumps_reference(points, surface, focal))
+        expected = jumps_reference(points, surface, focal)
+        np.testing.assert_array_equal(dd.jumps(points, surface), expected)
+        # Restricted to a window (the pipeline's crop to the objects): the same jumps inside it.
+        window = np.zeros(valid.shape, dtype=bool)
+        h, w = valid.shape
+        window[h // 4: 3 * h // 4, w // 4: 3 * w // 4] = True
+        grown = np.zeros_like(window)
+        grown[h // 4 - 1: 3 * h // 4 + 1, w // 4 - 1: 3 * w // 4 + 1] = True
+        inside = dd.jumps(points, surface, where=grown) & window
+        np.testing.assert_array_equal(inside, expected & window)
+        assert not dd.jumps(points, surface, where=np.zeros_like(window)).any()
 
 
 def test_jumps_mark_the_step_not_the_slope():

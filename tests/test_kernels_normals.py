@@ -100,3 +100,20 @@ def test_cpu_and_cuda_agree():
     ok = np.isfinite(a.normals[..., 0])
     assert (ok == np.isfinite(b.normals[..., 0])).all()
     assert np.quantile(_angles_deg(a.normals[ok], b.normals[ok]), 0.999) < 0.05
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("parallel", [False, True], ids=["cpu-plan", "cuda-plan"])
+def test_mask_limits_which_pixels_get_a_normal(device, parallel):
+    pts = small_tabletop()
+    h, w = pts.shape[:2]
+    rng = np.random.default_rng(3)
+    mask = rng.random((h, w)) < 0.3
+    prm = NormalParams()
+    n_ref, _ = normals_reference(pts, prm.method, prm.smoothing_size, prm.max_depth_change_factor,
+                                 prm.depth_dependent_smoothing)
+    res = NormalEstimation(prm, device, _parallel=parallel if device == "cpu" else None)(pts, mask=mask)
+    defined = np.isfinite(n_ref[..., 0]) & mask
+    assert (np.isfinite(res.normals[..., 0]) == defined).all()     # nothing outside the mask
+    assert defined.sum() > 0.1 * h * w
+    assert np.quantile(_angles_deg(res.normals[defined], n_ref[defined]), 0.999) < 0.05
