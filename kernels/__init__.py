@@ -6,6 +6,7 @@ keeps its device buffers between calls of similar size, and returns numpy.
 
 - :mod:`~weldseam.kernels.voxel_grid`: ``VoxelGrid`` / ``voxel_downsample``
 - :mod:`~weldseam.kernels.radius_search`: ``CentroidShift``, ``nearest_neighbor``, ``radius_count``
+- :mod:`~weldseam.kernels.label_proximity`: ``LabelProximity``
 - :mod:`~weldseam.kernels.normals`: ``NormalEstimation`` / ``estimate_normals``
 - :mod:`~weldseam.kernels.edges`: ``OrganizedEdgeDetection`` / ``detect_edges``
 - :mod:`~weldseam.kernels.ransac`: ``fit_plane``, ``fit_sphere``, ``fit_cylinder``
@@ -30,6 +31,7 @@ _EXPORTS = {
     "EDGELABEL_HIGH_CURVATURE": "edges", "EDGELABEL_NAN_BOUNDARY": "edges", "EDGELABEL_OCCLUDED": "edges",
     "EDGELABEL_OCCLUDING": "edges", "EDGELABEL_RGB_CANNY": "edges", "EdgeParams": "edges", "EdgeResult": "edges",
     "OrganizedEdgeDetection": "edges", "detect_edges": "edges",
+    "LabelProximity": "label_proximity",
     "NormalEstimation": "normals", "NormalParams": "normals", "NormalResult": "normals",
     "estimate_normals": "normals",
     "CentroidShift": "radius_search", "CentroidShiftParams": "radius_search",
@@ -57,6 +59,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from weldseam.kernels.edges import (EDGELABEL_HIGH_CURVATURE, EDGELABEL_NAN_BOUNDARY, EDGELABEL_OCCLUDED,
                                         EDGELABEL_OCCLUDING, EDGELABEL_RGB_CANNY, EdgeParams, EdgeResult,
                                         OrganizedEdgeDetection, detect_edges)
+    from weldseam.kernels.label_proximity import LabelProximity
     from weldseam.kernels.normals import NormalEstimation, NormalParams, NormalResult, estimate_normals
     from weldseam.kernels.radius_search import (CentroidShift, CentroidShiftParams, CentroidShiftResult,
                                                 nearest_neighbor, radius_count)
@@ -66,7 +69,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
 __all__ = [
     "CentroidShift", "CentroidShiftParams", "CentroidShiftResult", "ClusterParams", "ClusterResult",
     "EDGELABEL_HIGH_CURVATURE", "EDGELABEL_NAN_BOUNDARY", "EDGELABEL_OCCLUDED", "EDGELABEL_OCCLUDING",
-    "EDGELABEL_RGB_CANNY", "EdgeParams", "EdgeResult", "EuclideanClusterExtraction", "NormalEstimation",
+    "EDGELABEL_RGB_CANNY", "EdgeParams", "EdgeResult", "EuclideanClusterExtraction", "LabelProximity", "NormalEstimation",
     "NormalParams", "NormalResult", "OrganizedComponentParams", "OrganizedComponentResult",
     "OrganizedConnectedComponents", "OrganizedEdgeDetection", "RansacParams", "RansacResult", "VoxelGrid",
     "VoxelGridParams", "VoxelResult", "cuda_available", "detect_edges", "estimate_normals", "euclidean_clusters",

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from weldseam.cloud.pixels import dilate
-from weldseam.kernels import OrganizedComponentParams, nearest_neighbor, organized_components
+from weldseam.kernels import LabelProximity, OrganizedComponentParams, nearest_neighbor, organized_components
 from weldseam.kernels.depth_discontinuities import DepthDiscontinuityParams, depth_discontinuities
 
 CONCAVE_MIN_TURN = 0.35  # |n+ - n-| of a crease (about 20 degrees)
@@ -101,25 +101,43 @@ def concave_creases(points: np.ndarray, normals: np.ndarray, candidates: np.ndar
 
 
 def _best_pair(flat: np.ndarray, members: list[np.ndarray], reach: float, min_fraction: float, stride: int,
-               device: str | None) -> tuple[int, int, int] | None:
-    """The pair of components with most points within ``reach`` of the other: (strength, i, j)."""
+               proximity: LabelProximity) -> tuple[int, int, int] | None:
+    """The pair of components with most points within ``reach`` of the other: (strength, i, j).
+
+    Every ``stride``-th point of each component asks which other components lie within
+    ``reach`` (the count is a measure of length, not an exact figure), all pairs in one pass.
+    """
+    k = len(members)
+    if k < 2:
+        return None
+    sizes = np.array([len(m) for m in members])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    queries = np.concatenate([s + np.arange(0, n, stride) for s, n in zip(starts, sizes)])
+    labels = np.repeat(np.arange(k, dtype=np.int32), sizes)
+    counts = proximity(flat[np.concatenate(members)], labels, queries, reach, k)
     best = None
-    for i in range(len(members)):
-        for j in range(i + 1, len(members)):
-            si, sj = len(members[i]), len(members[j])
-            if min(si, sj) < min_fraction * max(si, sj):
+    for i in range(k):
+        for j in range(i + 1, k):
+            if min(sizes[i], sizes[j]) < min_fraction * max(sizes[i], sizes[j]):
                 continue
-            # Every stride-th point asks: the count is a measure of length, not an exact figure.
-            di, _ = nearest_neighbor(flat[members[i][::stride]], flat[members[j]], reach, device=device)
-            dj, _ = nearest_neighbor(flat[members[j][::stride]], flat[members[i]], reach, device=device)
-            strength = stride * int(np.isfinite(di).sum() + np.isfinite(dj).sum())
+            strength = stride * int(counts[i, j] + counts[j, i])
             if strength > 0 and (best is None or strength > best[0]):
                 best = (strength, i, j)
     return best
 
 
+def _groups(labels: np.ndarray, k: int) -> list[np.ndarray]:
+    """Flat pixel indices of labels 0 .. k-1, each ascending (one sort, not k passes)."""
+    idx = np.flatnonzero((labels >= 0) & (labels < k))
+    lab = labels[idx]
+    order = np.argsort(lab, kind="stable")
+    bounds = np.searchsorted(lab[order], np.arange(k + 1))
+    return [idx[order[bounds[i]:bounds[i + 1]]] for i in range(k)]
+
+
 def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarray, normals: np.ndarray,
-                   hc_edges: np.ndarray, focal: float, params, device: str | None) -> Workpiece:
+                   hc_edges: np.ndarray, focal: float, params, device: str | None,
+                   proximity: LabelProximity) -> Workpiece:
     n_obj = int(object_mask.sum())
     if n_obj < params.cluster.min_cluster_size:
         return Workpiece([], "nothing stands on the table")
@@ -136,8 +154,7 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
         join = OrganizedComponentParams(distance_threshold=0.0, depth_factor=jump_factor / focal,
                                         connectivity=8, min_size=min_size)
         comps = organized_components(points, mask, join, device=device)
-        labels = comps.labels.reshape(-1)
-        return [np.flatnonzero(labels == i) for i in range(min(len(comps.sizes), 8))]
+        return _groups(comps.labels.reshape(-1), min(len(comps.sizes), 8))
 
     # Objects: whole components of the object mask (the halves of a wide gap are two).
     objects = components(object_mask, params.cluster.min_cluster_size)
@@ -148,7 +165,7 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
     # Two parts facing each other across a gap, split where the surface breaks.
     cores = components(object_mask & ~barrier, params.cluster.min_cluster_size)
     reach = max_gap + 2.0 * z / focal
-    pair = _best_pair(flat, cores, reach, min_fraction, params.cluster.facing_stride, device)
+    pair = _best_pair(flat, cores, reach, min_fraction, params.cluster.facing_stride, proximity)
     if pair is not None and pair[0] >= min_strength:
         found = (cores[pair[1]], cores[pair[2]])
     if found is None:
@@ -160,10 +177,11 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
     in_core[core_a] = in_core[core_b] = True
     rest = np.flatnonzero(object_mask.reshape(-1) & ~in_core)
     claim = (2.0 + jump_factor) * z / focal + 0.002
-    da, _ = nearest_neighbor(flat[rest], flat[core_a], claim, device=device)
-    db, _ = nearest_neighbor(flat[rest], flat[core_b], claim, device=device)
-    to_a = np.isfinite(da) & (da <= db)
-    to_b = np.isfinite(db) & (db < da)
+    # One search over both cores: the nearest core point's side decides (ties go to A,
+    # whose points come first).
+    _, k = nearest_neighbor(flat[rest], flat[np.concatenate([core_a, core_b])], claim, device=device)
+    to_a = (k >= 0) & (k < len(core_a))
+    to_b = k >= len(core_a)
     pa = np.sort(np.concatenate([core_a, rest[to_a]]))
     pb = np.sort(np.concatenate([core_b, rest[to_b]]))
     return Workpiece([Part(pa, flat[pa]), Part(pb, flat[pb])], barrier=barrier)

@@ -43,8 +43,8 @@ import numpy as np
 
 from weldseam.cloud.frame import CameraIntrinsics, Frame
 from weldseam.cloud.pixels import dilate
-from weldseam.kernels import (EDGELABEL_HIGH_CURVATURE, EdgeParams, NormalParams, detect_edges, estimate_normals,
-                              nearest_neighbor, resolve_device)
+from weldseam.kernels import (EDGELABEL_HIGH_CURVATURE, EdgeParams, LabelProximity, NormalParams, detect_edges,
+                              estimate_normals, nearest_neighbor, resolve_device)
 from weldseam.seam._contact import find_contact
 from weldseam.seam._interface import mutual_pairs, rim_candidates, rim_proper
 from weldseam.seam._parts import find_workpiece
@@ -126,6 +126,8 @@ class SeamExtractor:
     def __init__(self, params: SeamParams | None = None, device: str | None = "cpu"):
         self.params = params or SeamParams()
         self.device = resolve_device(device)
+        # Kernel engines this extractor owns: their device buffers are reused frame after frame.
+        self._proximity = LabelProximity(self.device)
 
     def __call__(self, frame: Frame) -> SeamResult:
         timer = _Timer()
@@ -148,7 +150,8 @@ class SeamExtractor:
         points = frame.points
         intr = frame.intrinsics or CameraIntrinsics.estimate(points)
         focal = 0.5 * (intr.fx + intr.fy) if intr else p.sensor.fallback_focal
-        valid = np.isfinite(points).all(axis=-1)
+        # (The kernel re-checks x and y: a finite z is the cheap first cut.)
+        valid = np.isfinite(points[..., 2])
         valid = remove_flying_pixels(points, valid, footprint_factor=p.sensor.flying_pixel_factor, focal=focal,
                                      device=self.device)
         timer.lap("flying_pixels")
@@ -184,7 +187,7 @@ class SeamExtractor:
         hc = (edges.labels & EDGELABEL_HIGH_CURVATURE) != 0
 
         # Branch 1: the two halves.
-        work = find_workpiece(points, valid, obj, nres.normals, hc, focal, p, self.device)
+        work = find_workpiece(points, valid, obj, nres.normals, hc, focal, p, self.device, self._proximity)
         timer.lap("parts")
         dbg["parts"] = [roi.to_frame(pt.pixels) for pt in work.parts]
         dbg["barrier"] = work.barrier
