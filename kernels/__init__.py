@@ -35,7 +35,7 @@ _EXPORTS = {
     "NormalEstimation": "normals", "NormalParams": "normals", "NormalResult": "normals",
     "estimate_normals": "normals",
     "CentroidShift": "radius_search", "CentroidShiftParams": "radius_search",
-    "CentroidShiftResult": "radius_search", "nearest_neighbor": "radius_search", "radius_count": "radius_search",
+    "CentroidShiftResult": "radius_search", "centroid_shift": "radius_search", "nearest_neighbor": "radius_search", "radius_count": "radius_search",
     "RansacParams": "ransac", "RansacResult": "ransac", "fit_cylinder": "ransac", "fit_plane": "ransac",
     "fit_sphere": "ransac",
     "VoxelGrid": "voxel_grid", "VoxelGridParams": "voxel_grid", "VoxelResult": "voxel_grid",
@@ -62,7 +62,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from weldseam.kernels.label_proximity import LabelProximity
     from weldseam.kernels.normals import NormalEstimation, NormalParams, NormalResult, estimate_normals
     from weldseam.kernels.radius_search import (CentroidShift, CentroidShiftParams, CentroidShiftResult,
-                                                nearest_neighbor, radius_count)
+                                                centroid_shift, nearest_neighbor, radius_count)
     from weldseam.kernels.ransac import RansacParams, RansacResult, fit_cylinder, fit_plane, fit_sphere
     from weldseam.kernels.voxel_grid import VoxelGrid, VoxelGridParams, VoxelResult, voxel_downsample
 
@@ -72,7 +72,7 @@ __all__ = [
     "EDGELABEL_RGB_CANNY", "EdgeParams", "EdgeResult", "EuclideanClusterExtraction", "LabelProximity", "NormalEstimation",
     "NormalParams", "NormalResult", "OrganizedComponentParams", "OrganizedComponentResult",
     "OrganizedConnectedComponents", "OrganizedEdgeDetection", "RansacParams", "RansacResult", "VoxelGrid",
-    "VoxelGridParams", "VoxelResult", "cuda_available", "detect_edges", "estimate_normals", "euclidean_clusters",
+    "VoxelGridParams", "VoxelResult", "centroid_shift", "cuda_available", "detect_edges", "estimate_normals", "euclidean_clusters",
     "fit_cylinder", "fit_plane", "fit_sphere", "nearest_neighbor", "organized_components", "radius_count",
     "resolve_device", "voxel_downsample",
 ]

@@ -123,22 +123,8 @@ class Stages:
             nrm = self._normals[cloud.name]
             return lambda: int(np.count_nonzero(self.edges(cloud.points, nrm).labels))
         if stage == "extract":
-            try:
-                from weldseam.seam import SeamExtractor
-            except ImportError as exc:
-                return f"the seam pipeline is not available ({exc})"
-            if self._extractor is None:
-                self._extractor = SeamExtractor(params=None, device=self.device)
-            ex = self._extractor
-            return lambda: _result_size(ex(cloud.frame))
+            return "the extract stage is timed by weldseam.seam.bench"
         raise UsageError(f"unknown stage {stage!r}")
-
-
-def _result_size(result: Any) -> int:
-    pts = getattr(result, "seam_points", None)
-    if pts is None and isinstance(result, dict):
-        pts = result.get("seam_points")
-    return 0 if pts is None else int(len(pts))
 
 
 def time_stage(run: Callable[[], int], repeat: int) -> tuple[list[float], int]:
@@ -168,8 +154,12 @@ def main(args: argparse.Namespace) -> int:
     bench = Stages(device)
     rows: list[dict[str, Any]] = []
     skipped: list[str] = []
+    if "extract" in stages:
+        rows += _extract_rows(clouds if args.cloud else None, device, args.repeat)
     for cloud in clouds:
         for stage in stages:
+            if stage == "extract":
+                continue
             prepared = bench.prepare(stage, cloud)
             if isinstance(prepared, str):
                 msg = f"{stage} on {cloud.name}: skipped ({prepared})"
@@ -178,15 +168,7 @@ def main(args: argparse.Namespace) -> int:
                 continue
             sys.stderr.write(f"bench: {stage} on {cloud.name} ({cloud.n_points} points, {device}) ...\n")
             sys.stderr.flush()
-            try:
-                times, out_size = time_stage(prepared, args.repeat)
-            except Exception as exc:  # the pipeline is someone else's: report it, keep the kernel figures
-                if stage != "extract" or isinstance(exc, InputError):
-                    raise
-                msg = f"{stage} on {cloud.name}: skipped (the pipeline failed: {type(exc).__name__}: {exc})"
-                skipped.append(msg)
-                sys.stderr.write(f"bench: {msg}\n")
-                continue
+            times, out_size = time_stage(prepared, args.repeat)
             med = statistics.median(times)
             n_in = len(bench.voxelized(cloud)) if stage in ("cluster", "centroid_shift") else cloud.n_points
             rows.append({
@@ -203,6 +185,30 @@ def main(args: argparse.Namespace) -> int:
 
         write_json_atomic(args.json, rows)
     return 0
+
+
+def _extract_rows(clouds: list[Cloud] | None, device: str, repeat: int) -> list[dict[str, Any]]:
+    """The seam pipeline on the given clouds, or on the built-in simulated frames."""
+    from weldseam.seam import SeamExtractor
+    from weldseam.seam.bench import builtin_frames, measure_extract
+
+    frames = [(c.name, c.frame) for c in clouds] if clouds is not None else builtin_frames()
+    extractor = SeamExtractor(params=None, device=device)
+    rows = []
+    for name, frame in frames:
+        n = int(np.prod(frame.points.shape[:-1]))
+        sys.stderr.write(f"bench: extract on {name} ({n} points, {device}) ...\n")
+        sys.stderr.flush()
+        m = measure_extract(extractor, frame, repeat)
+        rows.append({
+            "stage": "extract", "cloud": name, "n_points": n, "device": device, "repeat": int(repeat),
+            "ms_median": round(m["ms_median"], 4), "ms_min": round(m["ms_min"], 4), "ms_max": round(m["ms_max"], 4),
+            "out_size": m["out_size"], "mpts_per_s": round(n / m["ms_median"] / 1e3, 3) if m["ms_median"] > 0 else None,
+            "ms_p90": round(m["ms_p90"], 4), "stages_ms": m["stages_ms"], "host_syncs": m["host_syncs"],
+            "allocations_after_warmup": m["allocations_after_warmup"], "launches": m["launches"],
+            "status": m["status"],
+        })
+    return rows
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:

@@ -314,6 +314,15 @@ def nearest_neighbor(queries: Any, targets: Any, max_radius: float, device: str 
     return to_host(out["distance"], n), to_host(out["index"], n)
 
 
+def centroid_shift(queries: Any, targets: Any, radius: float, device: str | None = None) -> np.ndarray:
+    """Shift (Q, 3) float32 from each query to the centroid of the targets within ``radius``
+    metres (0 where there are none): :class:`CentroidShift` on the per-device shared
+    engine, for callers whose radius changes from frame to frame."""
+    _check_radius(radius, "centroid_shift: radius")
+    out = _engine(device).query(queries, targets, radius)
+    return to_host(out["shift"], out["shift"].shape[0]).reshape(-1, 3)
+
+
 def radius_count(queries: Any, targets: Any, radius: float, device: str | None = None) -> np.ndarray:
     """Number of targets within ``radius`` metres of each query, (Q,) int32."""
     _check_radius(radius, "radius_count: radius")

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from weldseam.kernels import CentroidShift, CentroidShiftParams, nearest_neighbor, voxel_downsample
+from weldseam.kernels import centroid_shift, nearest_neighbor, voxel_downsample
 
 OCCLUSION_COS = 0.8  # the other half within ~37 degrees of straight behind
 
@@ -76,7 +76,7 @@ def rim_candidates(part, other, normals_flat: np.ndarray, params, footprint: flo
     cos_max = np.cos(np.radians(params.interface.max_normal_angle))
     facing = np.where(n_ok, (n * u).sum(1) >= cos_max, False)
     radius = params.interface.search_radius or float(np.clip(4.0 * footprint, 0.006, 0.015))
-    shift = CentroidShift(CentroidShiftParams(radius=radius), device=device)(p, part.points).shift
+    shift = centroid_shift(p, part.points, radius, device=device)
     # Only where the neighbourhood is one-sided (|shift| > 0.2 r, an edge) does the shift
     # have a direction worth testing.
     shift_norm = np.linalg.norm(shift, axis=1)
