@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from weldseam.cloud.frame import CameraIntrinsics, Frame
 from weldseam.cloud.pixels import dilate
@@ -128,8 +129,15 @@ class SeamExtractor:
         self.device = resolve_device(device)
         # Kernel engines this extractor owns: their device buffers are reused frame after frame.
         self._proximity = LabelProximity(self.device)
+        # The frame's few small products must not wake a BLAS pool: on a 2-core cell PC its
+        # second, spinning thread fights the camera and robot nodes for the other core.
+        self._blas = ThreadpoolController()
 
     def __call__(self, frame: Frame) -> SeamResult:
+        with self._blas.limit(limits=1, user_api="blas"):
+            return self._extract(frame)
+
+    def _extract(self, frame: Frame) -> SeamResult:
         timer = _Timer()
         meta = dict(frame_id=frame.frame_id, stamp=frame.stamp, seq=frame.seq)
         if frame.n_valid == 0:
