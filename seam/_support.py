@@ -20,6 +20,7 @@ import numpy as np
 
 from weldseam.kernels import OrganizedComponentParams, RansacParams, fit_plane, organized_components
 from weldseam.kernels.depth_discontinuities import DepthDiscontinuityParams, depth_discontinuities
+from weldseam.kernels.plane_height import GROW, OVER, SEED, TABLE, PlaneHeight, PlaneHeightParams
 
 
 @dataclass(frozen=True)
@@ -79,16 +80,18 @@ def _support_plane(points: np.ndarray, threshold: float, iterations: int, device
     return min(rivals, key=lambda p: p[3])
 
 
-def _signed_height(points: np.ndarray, plane: np.ndarray) -> np.ndarray:
-    """``n . p + d`` per point, float32, without a BLAS call (a BLAS pool on a 2-core
-    machine spins a second thread for this and costs more than the product)."""
-    a, b, c, d = (np.float32(v) for v in plane)
-    return points[..., 0] * a + points[..., 1] * b + points[..., 2] * c + d
+def plane_height_params(table) -> PlaneHeightParams:
+    """The height classifier's thresholds from the ``[table]`` parameters."""
+    return PlaneHeightParams(seed_sigma=table.seed_sigma, grow_sigma=table.grow_sigma, min_height=table.min_height,
+                             max_height=table.max_object_height)
 
 
-def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | None) -> Support | None:
-    """Fit the table plane of an organized cloud ``points (H, W, 3)``; None if there is none."""
-    z = points[..., 2]
+def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | None,
+                 plane_height: PlaneHeight) -> Support | None:
+    """Fit the table plane of an organized cloud ``points (H, W, 3)``; None if there is none.
+
+    ``plane_height`` (its thresholds from ``params.table``) classifies the pixels by their
+    height above the plane found."""
     # The table dominates the IMAGE, not 3-D space (a far floor has more square metres
     # in view): RANSAC runs on a uniform pixel subsample, not on voxels.
     step = max(1, int(np.sqrt(valid.size / 20000)))
@@ -125,14 +128,8 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
         plane = _refit(p64[near])
         if plane[3] < 0:
             plane = -plane
-    height = np.where(valid, _signed_height(points, plane), np.float32(np.nan))
-    sig = np.where(valid, np.float32(k) * np.nan_to_num(z) ** 2, np.float32(np.inf))
-    seed_thr = np.maximum(params.table.seed_sigma * sig, 2.0 * params.table.min_height)
-    grow_thr = np.maximum(params.table.grow_sigma * sig, params.table.min_height)
-    with np.errstate(invalid="ignore"):
-        grow = valid & (height > grow_thr)
-        seed = valid & (height > seed_thr)
-        table = valid & (np.abs(height) <= np.maximum(3.0 * sig, 0.002))
+    height, flags = plane_height.classify(points, valid, plane.astype(np.float32), k)
+    table = (flags & TABLE) != 0
     # Only what stands ON the table: above the table's outline, not beyond its far edge.
     # The outline is the table's largest connected patch: the plane extended also grazes
     # walls and the floor along lines that are not table.
@@ -141,7 +138,13 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
                                    distance_threshold=0.0, depth_factor=0.04, connectivity=8), device=device)
     table_patch = np.zeros_like(table)
     table_patch[::2, ::2] = patches.labels == 0
-    grow &= _over_table(points, plane, table_patch, height, params.table.max_object_height, grow)
+    outline = _table_outline(points, plane, table_patch)
+    if outline is None:
+        grow = (flags & GROW) != 0
+    else:
+        flags = plane_height.over(*outline)
+        grow = (flags & OVER) != 0
+    seed = (flags & SEED) != 0
     comps = organized_components(points, grow, OrganizedComponentParams(distance_threshold=0.0,
                                  depth_factor=0.02, connectivity=8), device=device)
     labels = comps.labels
@@ -179,32 +182,23 @@ def _hull(xy: np.ndarray) -> np.ndarray:
     return np.array(lower[:-1] + upper[:-1])
 
 
-def _over_table(points: np.ndarray, plane: np.ndarray, table: np.ndarray, height: np.ndarray,
-                max_height: float, candidates: np.ndarray) -> np.ndarray:
-    """Candidate pixels whose foot on the table plane lies inside the table's visible outline."""
+def _table_outline(points: np.ndarray, plane: np.ndarray, table: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The table's visible outline: its convex hull (m, 2) in plane coordinates along
+    ``e1``, ``e2`` (both returned); None when too little table is seen to draw one."""
     n = plane[:3]
     e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(n, e1)
     on_table = np.flatnonzero(table.reshape(-1))
     if len(on_table) < 50:
-        return candidates.copy()
-    flat = points.reshape(-1, 3)
-    tp = flat[on_table[::max(1, len(on_table) // 5000)]].astype(np.float64)
+        return None
+    tp = points.reshape(-1, 3)[on_table[::max(1, len(on_table) // 5000)]].astype(np.float64)
     # Coarse cells (1 cm) keep the hull small; the outline is what matters.
-    xy = np.round(_in_plane(tp, e1, e2) / 0.01) * 0.01
-    hull = _hull(xy)
+    hull = _hull(np.round(_in_plane(tp, e1, e2) / 0.01) * 0.01)
     if len(hull) < 3:
-        return candidates.copy()
-    idx = np.flatnonzero(candidates.reshape(-1))
-    q = _in_plane(flat[idx].astype(np.float64), e1, e2)
-    inside = np.ones(len(q), dtype=bool)
-    for a, b in zip(hull, np.roll(hull, -1, axis=0)):
-        inside &= (b[0] - a[0]) * (q[:, 1] - a[1]) - (b[1] - a[1]) * (q[:, 0] - a[0]) >= -0.01
-    inside &= height.reshape(-1)[idx] <= max_height
-    out = np.zeros(table.size, dtype=bool)
-    out[idx[inside]] = True
-    return out.reshape(table.shape)
+        return None
+    return hull, e1, e2
 
 
 def _in_plane(p: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:

@@ -52,7 +52,8 @@ from weldseam.seam._parts import find_workpiece
 from weldseam.seam._path import (SurfaceSamples, fit_path, gap_along, seam_centres, select_on_path,
                                  torch_directions, trim_to_pairs)
 from weldseam.seam._roi import workpiece_roi
-from weldseam.seam._support import find_support, remove_flying_pixels
+from weldseam.kernels.plane_height import PlaneHeight
+from weldseam.seam._support import find_support, plane_height_params, remove_flying_pixels
 from weldseam.seam._unorganized import extract_unorganized
 from weldseam.seam.params import SeamParams
 
@@ -129,6 +130,7 @@ class SeamExtractor:
         self.device = resolve_device(device)
         # Kernel engines this extractor owns: their device buffers are reused frame after frame.
         self._proximity = LabelProximity(self.device)
+        self._plane_height = PlaneHeight(plane_height_params(self.params.table), self.device)
         # The frame's few small products must not wake a BLAS pool: on a 2-core cell PC its
         # second, spinning thread fights the camera and robot nodes for the other core.
         self._blas = ThreadpoolController()
@@ -165,7 +167,7 @@ class SeamExtractor:
         timer.lap("flying_pixels")
 
         # Branch 1: the table and what stands on it.
-        support = find_support(points, valid, p, self.device)
+        support = find_support(points, valid, p, self.device, self._plane_height)
         timer.lap("support_plane")
         if support is None:
             return fail("no support plane (table) in view")
