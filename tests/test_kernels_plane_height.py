@@ -64,8 +64,7 @@ def test_classes_match_numpy(device, parallel):
     # An outline that stops before the wall: the wall grows but is not over the table.
     e1, e2 = np.array([1.0, 0, 0]), np.cross(plane[:3], [1.0, 0, 0])
     e2 /= np.linalg.norm(e2)
-    hull = np.array([[-0.6, -0.6], [0.45, -0.6], [0.45, 0.6], [-0.6, 0.6]])
-    hull = hull[::-1] if np.cross(hull[1] - hull[0], hull[2] - hull[1]) < 0 else hull
+    hull = np.array([[-0.6, -0.6], [0.45, -0.6], [0.45, 0.6], [-0.6, 0.6]])   # counter-clockwise
     over = ph.over(hull, e1, e2)
     _, f_over = _oracle(pts, valid, plane, 1e-3, prm, hull, e1, e2)
     assert (over != f_over).sum() <= 2
