@@ -66,19 +66,21 @@ def seam_centres(ca, cb, pairs, device: str | None) -> tuple[np.ndarray, np.ndar
 
 def gap_along(path: np.ndarray, centres: np.ndarray, gaps: np.ndarray, device: str | None,
               radius: float = 0.006) -> np.ndarray:
-    """Local gap (K,) at each path sample: the median gap of the centre samples near it."""
+    """Local gap (K,) at each path sample: the median gap of the centre samples within
+    ``radius`` of it (the nearest sample's gap where the pairing table would be too large,
+    the overall median where none is near)."""
     out = np.full(len(path), float(np.median(gaps)) if len(gaps) else 0.0)
-    if len(centres) == 0:
+    if len(centres) == 0 or len(path) == 0:
         return out
-    d = np.sqrt(((path[:, None, :] - centres[None, :, :]) ** 2).sum(-1)) if len(path) * len(centres) < 4e6 \
-        else None
-    if d is None:
+    if len(path) * len(centres) >= 4e6:
         _, k = nearest_neighbor(path, centres, 1.0, device=device)
         return np.where(k >= 0, gaps[np.maximum(k, 0)], out)
-    for i in range(len(path)):
-        near = d[i] <= radius
-        if near.any():
-            out[i] = float(np.median(gaps[near]))
+    d2 = ((path[:, None, :] - centres[None, :, :]) ** 2).sum(-1)
+    near = d2 <= radius * radius
+    has = near.any(axis=1)
+    if has.any():
+        table = np.where(near[has], gaps[None, :], np.nan)
+        out[has] = np.nanmedian(table, axis=1)
     return out
 
 
@@ -160,24 +162,37 @@ def backbone(nodes: np.ndarray, max_bridge: float) -> tuple[np.ndarray, int]:
     return best[1], max(pieces, 1)
 
 
-def _project(samples: np.ndarray, poly: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Arc length of each sample's projection on ``poly`` and its distance to it."""
+def _project(samples: np.ndarray, poly: np.ndarray, reach: float, device: str | None
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Arc length of each sample's projection on ``poly`` and its distance to it.
+
+    The projection is onto the segments either side of the sample's nearest vertex
+    (the nearest segment unless the curve folds back on itself within a segment's
+    length, which a smoothed weld path does not). Samples with no vertex within
+    ``reach`` plus the longest segment get distance ``inf`` (and arc length 0).
+    """
     a, b = poly[:-1], poly[1:]
     ab = b - a
     seg_len = np.linalg.norm(ab, axis=1)
     cum = np.concatenate([[0.0], np.cumsum(seg_len)])
     L2 = np.maximum(seg_len ** 2, 1e-18)
-    t_out = np.empty(len(samples))
-    d_out = np.empty(len(samples))
-    for s in range(0, len(samples), 1024):
-        p = samples[s:s + 1024, None, :]
-        t = np.clip(((p - a[None]) * ab[None]).sum(-1) / L2[None], 0.0, 1.0)
-        proj = a[None] + t[..., None] * ab[None]
-        d = np.sqrt(((p - proj) ** 2).sum(-1))
-        k = np.argmin(d, axis=1)
-        r = np.arange(len(k))
-        t_out[s:s + 1024] = cum[k] + t[r, k] * seg_len[k]
-        d_out[s:s + 1024] = d[r, k]
+    _, v = nearest_neighbor(samples, poly, reach + float(seg_len.max()), device=device)
+    found = v >= 0
+    t_out = np.zeros(len(samples))
+    d_out = np.full(len(samples), np.inf)
+    if not found.any():
+        return t_out, d_out
+    p = samples[found]
+    best_d = np.full(len(p), np.inf)
+    best_t = np.zeros(len(p))
+    for seg in (np.maximum(v[found] - 1, 0), np.minimum(v[found], len(seg_len) - 1)):
+        u = np.clip(((p - a[seg]) * ab[seg]).sum(1) / L2[seg], 0.0, 1.0)
+        d = np.linalg.norm(p - (a[seg] + u[:, None] * ab[seg]), axis=1)
+        better = d < best_d
+        best_d = np.where(better, d, best_d)
+        best_t = np.where(better, cum[seg] + u * seg_len[seg], best_t)
+    t_out[found] = best_t
+    d_out[found] = best_d
     return t_out, d_out
 
 
@@ -238,8 +253,8 @@ def fit_path(centres: np.ndarray, params, device: str | None, weights: np.ndarra
     poly = thin[chain]
     gate = max(2.0 * params.path.outlier_distance, 0.008)
     for it in range(4):
-        t, d = _project(centres, poly)
         limit = gate if it < 2 else params.path.outlier_distance
+        t, d = _project(centres, poly, limit, device)
         keep = d <= limit
         # Samples beyond the ends project onto them; keep them only if they continue the curve.
         if keep.sum() < 3:
