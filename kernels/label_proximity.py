@@ -7,13 +7,14 @@ of query indices, the result is the ``K x K`` matrix
 
 ``C[a, a] = 0``. With the queries every ``s``-th point of each label, ``s (C[a, b] +
 C[b, a])`` measures how long two parts face each other within ``r`` (the seam
-pipeline's choice of the two workpiece halves), for every pair at once: one
-grid over all points and one launch, where a nearest-neighbour search per pair
-would build ``K (K - 1)`` grids.
+pipeline's choice of the two workpiece halves), for every pair at once, where a
+nearest-neighbour search per pair would build ``K (K - 1)`` grids and look for the
+nearest point instead of any.
 
-Each query walks the 3 x 3 x 3 cells of edge ``r`` around it (the cell grid of
-:mod:`~weldseam.kernels._grid`), collects the labels it meets as a bit set and adds
-one to each of their counters; ``K <= 32``.
+For each label ``b`` a cell grid of edge ``r`` (:mod:`~weldseam.kernels._grid`) over
+``b``'s points alone; every query of another label walks the 3 x 3 x 3 cells around
+it until the first point within ``r`` and, if there is one, adds one to
+``C[a, b]``. ``K`` grids and launches in all, each query stopping early; ``K <= 32``.
 """
 
 from __future__ import annotations
@@ -44,9 +45,11 @@ def _check(radius: float, n_labels: int) -> None:
 
 
 @wp.kernel(enable_backward=False)
-def _proximity(g: GridView, points: wp.array(dtype=wp.vec3), labels: wp.array(dtype=wp.int32),
-               queries: wp.array(dtype=wp.int32), r2: float, k_labels: int, counts: wp.array(dtype=wp.int32),
-               n: int, chunk: int):
+def _reaches(g: GridView, points: wp.array(dtype=wp.vec3), labels: wp.array(dtype=wp.int32),
+             queries: wp.array(dtype=wp.int32), target: int, r2: float, k_labels: int,
+             counts: wp.array(dtype=wp.int32), n: int, chunk: int):
+    # g holds the points of label `target` only: a query of another label stops at the
+    # first of them within reach (existence, not the nearest, is what counts).
     t = wp.tid()
     i = t * chunk
     end = wp.min(n, i + chunk)
@@ -54,25 +57,21 @@ def _proximity(g: GridView, points: wp.array(dtype=wp.vec3), labels: wp.array(dt
         qi = queries[i]
         own = labels[qi]
         q = points[qi]
-        if own >= 0 and own < k_labels and finite3(q):
-            seen = wp.uint32(0)
+        if own >= 0 and own < k_labels and own != target and finite3(q):
             c = query_cell(g, q)
-            for dx in range(-1, 2):
-                for dy in range(-1, 2):
-                    w = column_window(g, c[0] + wp.int64(dx), c[1] + wp.int64(dy), c[2])
-                    k = w[0]
-                    while k < w[1]:
-                        lb = labels[g.idx[k]]
-                        if lb != own and lb >= 0 and lb < k_labels:
-                            d = g.pos[k] - q
-                            if wp.dot(d, d) <= r2:
-                                seen = seen | (wp.uint32(1) << wp.uint32(lb))
-                        k += 1
-            b = int(0)
-            while b < k_labels:
-                if (seen >> wp.uint32(b)) & wp.uint32(1) != wp.uint32(0):
-                    wp.atomic_add(counts, own * k_labels + b, 1)
-                b += 1
+            hit = bool(False)
+            j = int(0)
+            while j < 9 and not hit:
+                w = column_window(g, c[0] + wp.int64(j / 3 - 1), c[1] + wp.int64(j % 3 - 1), c[2])
+                k = w[0]
+                while k < w[1] and not hit:
+                    d = g.pos[k] - q
+                    if wp.dot(d, d) <= r2:
+                        hit = True
+                    k += 1
+                j += 1
+            if hit:
+                wp.atomic_add(counts, own * k_labels + target, 1)
         i += 1
 
 
@@ -104,9 +103,18 @@ class LabelProximity(ChunkedEngine):
         k = int(n_labels)
         counts = c.zeros("counts", k * k, wp.int32)
         if n and len(qry):
-            self.grid.build(p_d, float(radius))
             r2 = float(np.float32(radius) * np.float32(radius))
-            self._launch(_proximity, len(qry), [self.grid.view, p_d, l_d, q_d, r2, k, counts], gpu_chunk=1)
+            # One grid per label, over that label's points only: the queries of the
+            # other labels then never walk their own part's points (most of their
+            # neighbourhood), and each stops at its first hit.
+            for target in range(k):
+                members = np.flatnonzero(lab == target)
+                if len(members) == 0:
+                    continue
+                t_d = to_device(c, "targets", pts[members], wp.vec3)
+                self.grid.build(t_d, float(radius))
+                self._launch(_reaches, len(qry), [self.grid.view, p_d, l_d, q_d, target, r2, k, counts],
+                             gpu_chunk=1)
         return to_host(counts).reshape(k, k).astype(np.int64)
 
 
