@@ -80,6 +80,36 @@ def extent_kernel(points: wp.array(dtype=wp.vec3), lo: wp.array(dtype=wp.vec3), 
 
 
 @wp.kernel(enable_backward=False)
+def _pack_box(lo: wp.array(dtype=wp.vec3), hi: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32),
+              box: wp.array(dtype=wp.float64)):
+    # One array for the host to read: one synchronisation instead of three on a GPU.
+    for k in range(3):
+        box[k] = wp.float64(lo[0][k])
+        box[3 + k] = wp.float64(hi[0][k])
+    box[6] = wp.float64(count[0])
+
+
+def bounding_box(engine: ChunkedEngine, points: Any, n: int, gpu_chunk: int = 256
+                 ) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(lo (3,), hi (3,), count)`` of the finite ones among the first ``n`` points (a
+    ``wp.array`` of vec3 on ``engine``'s device), float64; zeros and 0 when none is finite."""
+    c = engine.cache
+    lo = c.get("box.lo", 1, wp.vec3)
+    hi = c.get("box.hi", 1, wp.vec3)
+    cnt = c.zeros("box.count", 1, wp.int32)
+    lo.fill_(wp.vec3(FLT_MAX, FLT_MAX, FLT_MAX))
+    hi.fill_(wp.vec3(-FLT_MAX, -FLT_MAX, -FLT_MAX))
+    engine._launch(extent_kernel, n, [points, lo, hi, cnt], gpu_chunk=gpu_chunk)
+    box = c.get("box", 7, wp.float64)
+    wp.launch(_pack_box, dim=1, inputs=[lo, hi, cnt, box], device=engine.device)
+    v = box.numpy()
+    count = int(v[6])
+    if count == 0:
+        return np.zeros(3), np.zeros(3), 0
+    return v[0:3].copy(), v[3:6].copy(), count
+
+
+@wp.kernel(enable_backward=False)
 def _cell_keys(points: wp.array(dtype=wp.vec3), inv: wp.float64, lx: wp.int64, ly: wp.int64, lz: wp.int64,
                sx: wp.int64, sy: wp.int64, key: wp.array(dtype=wp.int64), val: wp.array(dtype=wp.int32),
                n: int, chunk: int):
@@ -253,16 +283,7 @@ class CellGrid(ChunkedEngine):
         """Bin ``points`` (wp.array of vec3 on this device, NaN allowed) into cells of edge ``>= h``."""
         c = self.cache
         n = int(points.shape[0])
-        lo = c.get("lo", 1, wp.vec3)
-        hi = c.get("hi", 1, wp.vec3)
-        cnt = c.zeros("cnt", 1, wp.int32)
-        lo.fill_(wp.vec3(FLT_MAX, FLT_MAX, FLT_MAX))
-        hi.fill_(wp.vec3(-FLT_MAX, -FLT_MAX, -FLT_MAX))
-        self._launch(extent_kernel, n, [points, lo, hi, cnt], gpu_chunk=256)
-        n_valid = int(cnt.numpy()[0])
-        lo_h, hi_h = lo.numpy()[0].astype(np.float64), hi.numpy()[0].astype(np.float64)
-        if n_valid == 0:
-            lo_h = hi_h = np.zeros(3)
+        lo_h, hi_h, n_valid = bounding_box(self, points, n)
         span = float(np.max(hi_h - lo_h))
         h = max(float(h), span / float(1 << MAX_AXIS_BITS), 1e-30)
         inv = 1.0 / h

@@ -29,8 +29,8 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
-from weldseam.kernels._funcs import FLT_MAX, finite1, finite3
-from weldseam.kernels._grid import extent_kernel
+from weldseam.kernels._funcs import finite1, finite3
+from weldseam.kernels._grid import bounding_box
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -448,15 +448,7 @@ class _Engine(ChunkedEngine):
                 raise InputError(f"normals: mask {m.shape} does not match points {(h, w)}")
             wanted = to_device(c, "wanted", m.reshape(-1), wp.uint8)
         p_d = to_device(c, "points", pts.reshape(-1, 3), wp.vec3)
-        lo = c.get("lo", 1, wp.vec3)
-        hi = c.get("hi", 1, wp.vec3)
-        cnt = c.zeros("cnt", 1, wp.int32)
-        lo.fill_(wp.vec3(FLT_MAX, FLT_MAX, FLT_MAX))
-        hi.fill_(wp.vec3(-FLT_MAX, -FLT_MAX, -FLT_MAX))
-        self._launch(extent_kernel, n, [p_d, lo, hi, cnt])
-        lo_h, hi_h = lo.numpy()[0].astype(np.float64), hi.numpy()[0].astype(np.float64)
-        if cnt.numpy()[0] == 0:
-            lo_h = hi_h = np.zeros(3)
+        lo_h, hi_h, _ = bounding_box(self, p_d, n, gpu_chunk=1)
         zmax = float(max(abs(lo_h[2]), abs(hi_h[2])))
         smax = prm.smoothing_size + (zmax / 10.0 if prm.depth_dependent_smoothing else 0.0)
         cap = (int(np.ceil(smax)) + 1) * 10

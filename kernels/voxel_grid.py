@@ -34,7 +34,8 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_points, to_device, to_host
-from weldseam.kernels._funcs import FLT_MAX, cell_coord, finite3
+from weldseam.kernels._grid import bounding_box
+from weldseam.kernels._funcs import cell_coord, finite3
 from weldseam.kernels._sort import bit_width, sort_pairs
 from weldseam.kernels.device import resolve_device, warp
 
@@ -98,25 +99,6 @@ def inverse_leaf(leaf_size: float) -> float:
 # kernels (``*_seq``, one thread walking the data once), CUDA the parallel ones
 # (flags, prefix sum, then one thread per run or voxel). Both produce the same
 # arrays; the tests run both plans on the CPU.
-
-@wp.kernel(enable_backward=False)
-def _extent(points: wp.array(dtype=wp.vec3), lo: wp.array(dtype=wp.vec3), hi: wp.array(dtype=wp.vec3),
-            n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
-    a = wp.vec3(FLT_MAX, FLT_MAX, FLT_MAX)
-    b = wp.vec3(-FLT_MAX, -FLT_MAX, -FLT_MAX)
-    while i < end:
-        p = points[i]
-        if finite3(p):
-            a = wp.min(a, p)
-            b = wp.max(b, p)
-        i += 1
-    if a[0] <= b[0]:
-        wp.atomic_min(lo, 0, a)
-        wp.atomic_max(hi, 0, b)
-
 
 @wp.func
 def _pack(p: wp.vec3, inv: wp.float64, lx: wp.int64, ly: wp.int64, lz: wp.int64, sx: wp.int64,
@@ -470,13 +452,8 @@ class _Engine(ChunkedEngine):
             return empty
         inv_f = inverse_leaf(leaf_size)
         inv = wp.float64(inv_f)
-        lo = c.get("lo", 1, wp.vec3)
-        hi = c.get("hi", 1, wp.vec3)
-        lo.fill_(wp.vec3(FLT_MAX, FLT_MAX, FLT_MAX))
-        hi.fill_(wp.vec3(-FLT_MAX, -FLT_MAX, -FLT_MAX))
-        self._launch(_extent, n, [pts_d, lo, hi], gpu_chunk=256)
-        lo_h, hi_h = lo.numpy()[0].astype(np.float64), hi.numpy()[0].astype(np.float64)
-        if lo_h[0] > hi_h[0]:
+        lo_h, hi_h, n_finite = bounding_box(self, pts_d, n)
+        if n_finite == 0:
             return empty
         if max(np.abs(lo_h).max(), np.abs(hi_h).max()) * inv_f >= _COORD_LIMIT:
             raise InputError(f"voxel grid: leaf size {leaf_size} m is too small for coordinates of this cloud "
