@@ -35,11 +35,16 @@ import numpy as np
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
 from weldseam.kernels._components import iota
-from weldseam.kernels._reference_edges import gaussian_kernel3
 from weldseam.kernels._funcs import FLT_MAX, finite1, uf_find, uf_union
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
+
+# PCL's 3 x 3 Gaussian (sigma 1) as kernel.hpp computes it in float32: weights of the
+# centre, an edge neighbour and a corner, exp(-d^2 / 2) normalised to sum 1.
+_G = [float(np.float32(np.exp(np.float32(-d2 / 2.0)))) for d2 in (0.0, 1.0, 2.0)]
+_G_SUM = float(np.float32(np.float32(_G[0]) + np.float32(4.0) * np.float32(_G[1]) + np.float32(4.0) * np.float32(_G[2])))
+GAUSSIAN_WEIGHTS = tuple(float(np.float32(g) / np.float32(_G_SUM)) for g in _G)
 wp.set_module_options({"enable_backward": False})  # forward-only kernels: half the code to compile
 
 __all__ = ["EdgeParams", "EdgeResult", "OrganizedEdgeDetection", "detect_edges", "EDGELABEL_NAN_BOUNDARY",
@@ -377,8 +382,7 @@ class _Engine(ChunkedEngine):
             labels.zero_()
         sx = c.get("sx", n, wp.float32)
         sy = c.get("sy", n, wp.float32)
-        k = gaussian_kernel3()
-        self._launch(_smooth, n, [n_d, w, h, float(k[1, 1]), float(k[0, 1]), float(k[0, 0]), sx, sy])
+        self._launch(_smooth, n, [n_d, w, h, *GAUSSIAN_WEIGHTS, sx, sy])
         mag = c.get("mag", n, wp.float32)
         direction = c.get("dir", n, wp.int8)
         self._launch(_sobel, n, [sx, sy, w, h, mag, direction])
