@@ -13,10 +13,13 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def sniff(path: str | os.PathLike) -> str:
-    """Return 'pcd', 'ply', 'npz' or 'mcap' from the file's first bytes."""
+    """Return 'pcd', 'ply', 'npz' or 'mcap' from the file's first bytes ('rosbag2' for a
+    rosbag2 bag folder, one with a ``metadata.yaml``)."""
     path = os.fspath(path)
     if os.path.isdir(path):
-        raise InputError("is a folder, not a cloud file", path)
+        if os.path.isfile(os.path.join(path, "metadata.yaml")):
+            return "rosbag2"
+        raise InputError("is a folder, not a cloud file (nor a rosbag2 bag: no metadata.yaml)", path)
     try:
         with open(path, "rb") as f:
             head = f.read(64)
@@ -36,11 +39,13 @@ def sniff(path: str | os.PathLike) -> str:
     raise InputError("unknown format (expected PCD, PLY, NPZ or MCAP)", path)
 
 
-def read_cloud(path: str | os.PathLike, frame: int = 0, *, require_valid: bool = True) -> Frame:
-    """Read one frame from a PCD, PLY, NPZ or MCAP file.
+def read_cloud(path: str | os.PathLike, frame: int = 0, *, topic: str | None = None,
+               require_valid: bool = True) -> Frame:
+    """Read one frame from a PCD, PLY, NPZ or MCAP file, or a rosbag2 bag folder.
 
-    ``frame`` picks the Nth depth frame of a recording. Organized clouds without
-    stored intrinsics get intrinsics estimated from their pixel grid. With
+    ``frame`` picks the Nth depth frame of a recording or bag, ``topic`` its topic.
+    Organized clouds without stored intrinsics get intrinsics estimated from their
+    pixel grid. With
     ``require_valid`` a cloud without a single finite point is an error.
     """
     path = os.fspath(path)
@@ -62,7 +67,7 @@ def read_cloud(path: str | os.PathLike, frame: int = 0, *, require_valid: bool =
             from weldseam.recording.reader import read_depth_frame
         except ImportError:
             raise InputError("MCAP support is not installed", path) from None
-        out = read_depth_frame(path, frame)
+        out = read_depth_frame(path, frame, topic)
     if out.n_points == 0:
         raise InputError("cloud has no points", path)
     if require_valid:

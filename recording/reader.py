@@ -285,13 +285,20 @@ def read_depth_frame(path: str | os.PathLike, index: int = 0, topic: str | None 
 
     Frames are the graph messages of encoding ``weldseam/frame`` (all camera topics, in
     log-time order, unless ``topic`` picks one); stamp, seq, frame_id and intrinsics are
-    the recorded ones, bit for bit.
+    the recorded ones, bit for bit. A rosbag2 bag (a ROS 2 MCAP file or a bag folder)
+    gives its PointCloud2 or depth Image frames instead (:mod:`~weldseam.recording.ros2_frames`).
     """
     from weldseam.graph.message import MessageError, message_to_frame
 
     path = os.fspath(path)
     if index < 0:
         raise InputError(f"frame index must be >= 0, got {index}", path)
+    from weldseam.recording.ros2_bag import is_ros2_bag
+
+    if is_ros2_bag(path):
+        from weldseam.recording.ros2_frames import read_bag_frame
+
+        return read_bag_frame(path, index, topic)
     count = 0
     with Recording(path) as rec:
         for m in rec.messages(None if topic is None else [topic]):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Iterator
 
 from weldseam.errors import InputError
@@ -108,14 +108,28 @@ def paced(messages: Iterator[RecordedMessage], rate: float, stop: threading.Even
 
 
 class Replayer:
-    """Publishes ``path`` into ``session``; use :meth:`run` (blocking) then :meth:`close`."""
+    """Publishes ``path`` into ``session``; use :meth:`run` (blocking) then :meth:`close`.
+
+    ``path`` is a weldseam recording (its graph channels, byte for byte) or a rosbag2 bag
+    (its frames as ``weldseam/frame`` messages on ``camera/frame``)."""
 
     def __init__(self, session: Any, path: str | os.PathLike, *, cell: str | None = None,
                  options: ReplayOptions = ReplayOptions()):
         self.session = session
         self.path = os.fspath(path)
         self.options = options
-        self.recording = Recording(self.path)
+        from weldseam.recording.ros2_bag import is_ros2_bag
+
+        if is_ros2_bag(self.path):  # a rosbag2 bag plays its frames (one topic: the --topics given)
+            from weldseam.recording.ros2_replay import BagFrames
+
+            topics = options.topics or ()
+            if len(topics) > 1:
+                raise InputError("a ROS 2 bag plays one frame topic; give one with --topics", self.path)
+            self.recording = BagFrames(self.path, topics[0] if topics else None)
+            options = self.options = replace(options, topics=None)
+        else:
+            self.recording = Recording(self.path)
         self.cell = cell or recorded_cell(self.recording) or schemas.DEFAULT_CELL
         self._publishers: dict[str, Any] = {}
         self.stats = ReplayStats()
@@ -124,6 +138,10 @@ class Replayer:
         """Zenoh keys this replay publishes on (from the summary, or a scan)."""
         from mcap.records import Channel
 
+        from weldseam.recording.ros2_replay import BagFrames
+
+        if isinstance(self.recording, BagFrames):
+            return self.recording.keys(self.cell)
         if self.recording.indexed:
             chans = list(self.recording.summary.channels.values())
         else:

@@ -15,6 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--params", metavar="PARAMS.toml", help="override pipeline parameters")
     p.add_argument("--device", default="cpu", help="cpu (default), cuda or cuda:N")
     p.add_argument("--frame", type=int, default=0, metavar="N", help="Nth depth frame of a recording (default 0)")
+    p.add_argument("--topic", metavar="TOPIC", help="topic of a recording or ROS 2 bag that holds the frames")
     p.add_argument("--warmup", action="store_true", help="run once before timing (timings exclude compilation)")
     p.add_argument("--preview", metavar="PNG", help="also draw the cloud with the seam points and path")
     p.set_defaults(func=run_extract)
@@ -45,7 +46,7 @@ def run_extract(args: argparse.Namespace) -> int:
         from weldseam.errors import UsageError
 
         raise UsageError("--frame must be >= 0")
-    frame = read_cloud(args.cloud, frame=args.frame)
+    frame = read_cloud(args.cloud, frame=args.frame, topic=args.topic)
     extractor = SeamExtractor(params, device=args.device)
     if args.warmup:
         extractor(frame)
