@@ -22,9 +22,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("record", help="record the graph's topics to an MCAP file that Foxglove opens",
                        description="Tap the graph's topics over Zenoh and write them to MCAP: the graph "
                                    "messages byte for byte plus Foxglove views (depth image, calibration, "
-                                   "cloud, seam path, poses). Stop with Ctrl-C or --duration.")
+                                   "cloud, seam path, poses); with --profile ros2, a rosbag2 bag folder of "
+                                   "standard ROS 2 messages instead. Stop with Ctrl-C or --duration.")
     p.add_argument("out", metavar="OUT.mcap", help="recording to write (written as it grows, so a killed "
-                                                   "recorder leaves a readable file)")
+                                                   "recorder leaves a readable file); a new folder with "
+                                                   "--profile ros2")
     p.add_argument("--topics", nargs="+", metavar="KEYEXPR",
                    help="key expressions to record, relative to weldseam/<cell>/ (e.g. camera/** seam/*) "
                         "or absolute (weldseam/...); default everything of the cell")
@@ -39,6 +41,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cloud-rate", type=float, default=10.0, metavar="HZ",
                    help="at most HZ cloud views per second and camera (default 10; depth images keep every frame)")
     p.add_argument("--no-views", action="store_true", help="record the graph channels only (no Foxglove views)")
+    p.add_argument("--profile", choices=("foxglove", "ros2"), default="foxglove",
+                   help="foxglove (default): an MCAP file of graph bytes + Foxglove views; ros2: a rosbag2 bag "
+                        "folder OUT (MCAP, CDR, metadata.yaml) of standard ROS 2 messages that ros2 bag play reads")
+    p.add_argument("--calibration", metavar="MODEL.json",
+                   help="with --profile ros2: write this calibration model as /tf_static (robot_base -> camera)")
     _zenoh_args(p)
     p.set_defaults(func=run_record)
 
@@ -103,8 +110,21 @@ def run_record(args: argparse.Namespace) -> int:
     parent = os.path.dirname(os.path.abspath(args.out))
     if not os.path.isdir(parent):
         raise InputError("output folder does not exist", parent)
-    if os.path.isdir(args.out):
-        raise InputError("is a folder", args.out)
+    calibration = None
+    if args.profile == "ros2":
+        if os.path.exists(args.out):
+            raise InputError("already exists (--profile ros2 writes a new bag folder)", args.out)
+        if args.calibration:
+            from weldseam.calib import load_model
+
+            calibration = load_model(args.calibration)
+    else:
+        if os.path.isdir(args.out):
+            raise InputError("is a folder", args.out)
+        if args.calibration:
+            from weldseam.errors import UsageError
+
+            raise UsageError("--calibration needs --profile ros2 (it is written as /tf_static)")
     cell = args.cell or schemas.DEFAULT_CELL
     keys = resolve_key_exprs(args.topics, cell)
     session = open_session(args.config, connect=args.connect, listen=args.listen)
@@ -116,7 +136,8 @@ def run_record(args: argparse.Namespace) -> int:
                                 views=None if args.no_views else ViewOptions(cloud_stride=args.cloud_stride,
                                                                              cloud_max_rate_hz=args.cloud_rate),
                                 chunk_size=args.chunk_size, compression=args.compression,
-                                flush_interval_s=args.flush_interval)
+                                flush_interval_s=args.flush_interval, profile=args.profile,
+                                calibration=calibration)
         except OSError as exc:
             raise InputError(exc.strerror or str(exc), args.out) from None
         try:

@@ -42,20 +42,31 @@ class RecordStats:
 
 
 class Recorder:
-    """Subscribe to ``key_exprs`` on ``session`` and write every sample to ``output``."""
+    """Subscribe to ``key_exprs`` on ``session`` and write every sample to ``output``: an
+    MCAP file (``profile="foxglove"``: graph bytes + Foxglove views) or a rosbag2 folder
+    (``profile="ros2"``: standard ROS 2 messages, ``calibration`` on ``/tf_static``)."""
 
     def __init__(self, session: Any, output: str | os.PathLike, *, cell: str = schemas.DEFAULT_CELL,
                  key_exprs: Sequence[str] | None = None, views: ViewOptions | None = ViewOptions(),
                  chunk_size: int = 1 << 20, compression: str = "zstd", flush_interval_s: float = 1.0,
-                 metadata: dict[str, str] | None = None):
+                 metadata: dict[str, str] | None = None, profile: str = "foxglove", calibration: Any = None):
         self.session = session
         self.cell = cell
         self.key_exprs = list(key_exprs or resolve_key_exprs(None, cell))
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         meta = {"cell": cell, "key_exprs": " ".join(self.key_exprs), "tool": "weldseam record",
                 "started_ns": str(time.time_ns()), **(metadata or {})}
-        self.writer = RecordingWriter(output, chunk_size=chunk_size, compression=compression,
-                                      flush_interval_s=flush_interval_s, views=views, metadata=meta)
+        if profile == "ros2":
+            from weldseam.recording.ros2_writer import Ros2BagWriter
+
+            self.writer = Ros2BagWriter(output, metadata=meta, flush_interval_s=flush_interval_s)
+            self.calibration_rms_m = None if calibration is None else \
+                self.writer.write_calibration(calibration, time.time_ns())
+        elif profile == "foxglove":
+            self.writer = RecordingWriter(output, chunk_size=chunk_size, compression=compression,
+                                          flush_interval_s=flush_interval_s, views=views, metadata=meta)
+        else:
+            raise ValueError(f"profile must be foxglove or ros2, got {profile!r}")
         self._subscribers: list[Any] = []
         self.stats = RecordStats()
 
