@@ -21,4 +21,5 @@ BUILTIN_NODES: dict[str, str] = {
     "track_score": "weldseam.nodes.track_score:TrackScore",         # torch tip vs the true seam (simulation)
     "recorder": "weldseam.nodes.recorder:Recorder",                 # inputs -> MCAP (as weldseam record)
     "foxglove_bridge": "weldseam.nodes.foxglove_bridge:FoxgloveBridge",  # inputs -> Foxglove WebSocket
+    "ros2_topics": "weldseam.nodes.ros2_topics:Ros2Topics",         # inputs -> ROS 2 topics (rmw_zenoh), ROS commands in
 }
