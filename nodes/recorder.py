@@ -19,7 +19,9 @@ file replays and opens in Foxglove exactly like one from ``weldseam record``. A
 Parameters: ``path`` (``{time}`` becomes the UTC start time; an existing file is never
 overwritten: ``-1``, ``-2`` ... is added, so a restarted recorder starts a new file),
 ``views`` (default true), ``cloud_stride`` (2), ``cloud_rate_hz`` (10), ``chunk_size``
-(1 MiB), ``compression`` ("zstd"), ``flush_interval_s`` (1: what a crash can lose).
+(1 MiB), ``compression`` ("zstd"), ``flush_interval_s`` (1: what a crash can lose),
+``profile`` ("foxglove"; "ros2": ``path`` names a new rosbag2 bag folder of standard ROS 2
+messages, as ``weldseam record --profile ros2`` writes).
 """
 
 from __future__ import annotations
@@ -47,8 +49,12 @@ class Recorder(Node):
     optional_inputs = TAP_PORTS
 
     def __init__(self, path: str, views: bool = True, cloud_stride: int = 2, cloud_rate_hz: float | None = 10.0,
-                 chunk_size: int = 1 << 20, compression: str = "zstd", flush_interval_s: float = 1.0):
+                 chunk_size: int = 1 << 20, compression: str = "zstd", flush_interval_s: float = 1.0,
+                 profile: str = "foxglove"):
         super().__init__(path=path)
+        if profile not in ("foxglove", "ros2"):
+            raise FatalNodeError(f"recorder: profile {profile!r} (choose foxglove or ros2)")
+        self.profile = profile
         from weldseam.recording.views import ViewOptions
         from weldseam.recording.writer import COMPRESSIONS
 
@@ -79,13 +85,17 @@ class Recorder(Node):
         if not os.path.isdir(folder):
             raise FatalNodeError(f"recorder: folder {folder} does not exist")
         self.path = fresh_path(self.template)
+        metadata = {"cell": cells[0] if len(cells) == 1 else ",".join(cells), "tool": "weldseam recorder node",
+                    "node": io.name, "key_exprs": " ".join(keys.values()), "started_ns": str(io.now_ns())}
         try:
-            self.writer = RecordingWriter(self.path, chunk_size=self.chunk_size, compression=self.compression,
-                                          flush_interval_s=self.flush_interval_s, views=self.view_options,
-                                          metadata={"cell": cells[0] if len(cells) == 1 else ",".join(cells),
-                                                    "tool": "weldseam recorder node", "node": io.name,
-                                                    "key_exprs": " ".join(keys.values()),
-                                                    "started_ns": str(io.now_ns())})
+            if self.profile == "ros2":
+                from weldseam.recording.ros2_writer import Ros2BagWriter
+
+                self.writer = Ros2BagWriter(self.path, metadata=metadata, flush_interval_s=self.flush_interval_s)
+            else:
+                self.writer = RecordingWriter(self.path, chunk_size=self.chunk_size, compression=self.compression,
+                                              flush_interval_s=self.flush_interval_s, views=self.view_options,
+                                              metadata=metadata)
         except OSError as exc:
             raise FatalNodeError(f"recorder: cannot write {self.path} ({exc.strerror or exc})") from None
         io.log(f"recording {', '.join(t for t, _ in self.topics.values())} to {self.path}")

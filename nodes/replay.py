@@ -8,7 +8,8 @@ Graph file::
     params = { path = "recordings/paper_curved.mcap", rate = 1.0, loop = true }
 
 Output ``frame`` (latest): the recording's depth frames (graph messages of encoding
-``weldseam/frame``; ``topic`` picks one recorded topic, of any encoding, instead) with
+``weldseam/frame``; ``topic`` picks one recorded topic, of any encoding, instead), or a
+rosbag2 bag's PointCloud2 / depth Image frames (``topic``: which of several) with
 their recorded timing divided by ``rate`` (0 = as fast as the graph takes them). Stamps,
 frame_id, intrinsics and arrays are the recorded ones; ``seq`` is renumbered by the
 output port like any node's. With ``restamp = true`` each frame is stamped with the time
@@ -44,14 +45,12 @@ class Replay(Node):
                  start_delay_s: float = 0.5):
         super().__init__(path=path)
         from weldseam.errors import InputError
-        from weldseam.recording.reader import Recording
-        from weldseam.recording.replay import ReplayOptions
+        from weldseam.recording.replay import ReplayOptions, open_playable
 
         try:
             self.options = ReplayOptions(rate=float(rate), loop=bool(loop), start_s=start_s, end_s=end_s,
                                          topics=None if topic is None else (topic,))
-            with Recording(path) as rec:  # refuse a missing or non-MCAP file before the graph starts
-                rec.header()
+            open_playable(os.fspath(path), None if topic is None else (topic,)).close()  # refuse a bad file now
         except InputError as exc:
             raise FatalNodeError(f"replay: {exc}") from None
         self.path = os.fspath(path)
@@ -70,13 +69,13 @@ class Replay(Node):
 
     def run(self, io: NodeIO) -> None:
         from weldseam.graph.message import MessageError
-        from weldseam.recording.reader import Recording
-        from weldseam.recording.replay import paced
+        from weldseam.recording.replay import open_playable, paced
 
         if io.wait(self.start_delay_s):
             return
         stopping = _Stopping(io)
-        with Recording(self.path) as rec:
+        rec = open_playable(self.path, None if self.topic is None else (self.topic,))
+        try:
             while not io.stopping:
                 before = self.sent
                 for m, _late in paced(self._selected(rec), self.options.rate, stopping, sleep=io.wait):
@@ -98,5 +97,7 @@ class Replay(Node):
                 if not self.options.loop:
                     io.log(f"{self.path}: played {self.sent} frames")
                     break
+        finally:
+            rec.close()
         while not io.wait(3600):  # a finished source idles until the graph stops
             pass

@@ -107,6 +107,20 @@ def paced(messages: Iterator[RecordedMessage], rate: float, stop: threading.Even
             yield m, 0.0
 
 
+def open_playable(path: str, topics: tuple[str, ...] | None = None):
+    """A weldseam recording, or a rosbag2 bag's frames (one topic: the only one, or ``topics[0]``)."""
+    from weldseam.recording.ros2_bag import is_ros2_bag
+
+    if not is_ros2_bag(path):
+        return Recording(path)
+    from weldseam.recording.ros2_replay import BagFrames
+
+    topics = topics or ()
+    if len(topics) > 1:
+        raise InputError("a ROS 2 bag plays one frame topic; give one with --topics", path)
+    return BagFrames(path, topics[0] if topics else None)
+
+
 class Replayer:
     """Publishes ``path`` into ``session``; use :meth:`run` (blocking) then :meth:`close`.
 
@@ -118,18 +132,9 @@ class Replayer:
         self.session = session
         self.path = os.fspath(path)
         self.options = options
-        from weldseam.recording.ros2_bag import is_ros2_bag
-
-        if is_ros2_bag(self.path):  # a rosbag2 bag plays its frames (one topic: the --topics given)
-            from weldseam.recording.ros2_replay import BagFrames
-
-            topics = options.topics or ()
-            if len(topics) > 1:
-                raise InputError("a ROS 2 bag plays one frame topic; give one with --topics", self.path)
-            self.recording = BagFrames(self.path, topics[0] if topics else None)
-            options = self.options = replace(options, topics=None)
-        else:
-            self.recording = Recording(self.path)
+        self.recording = open_playable(self.path, options.topics)
+        if not isinstance(self.recording, Recording):
+            self.options = replace(options, topics=None)  # the bag's frame topic is chosen already
         self.cell = cell or recorded_cell(self.recording) or schemas.DEFAULT_CELL
         self._publishers: dict[str, Any] = {}
         self.stats = ReplayStats()

@@ -37,7 +37,6 @@ EMPTY = "%"
 RELIABLE, BEST_EFFORT = 1, 2
 TRANSIENT_LOCAL, VOLATILE = 1, 2
 KEEP_LAST, KEEP_ALL = 1, 2
-LIVELINESS_AUTOMATIC = 1
 
 
 def dds_type_name(ros_type: str) -> str:
@@ -64,9 +63,16 @@ def topic_key(domain_id: int, topic: str, ros_type: str) -> str:
 
 def qos_string(*, reliability: int = RELIABLE, durability: int = VOLATILE, history: int = KEEP_LAST,
                depth: int = 10) -> str:
-    """``<reliability>:<durability>:<history>,<depth>:<deadline s>,<ns>:<lifespan s>,<ns>:<liveliness>,<lease s>,<ns>``
-    with the deadline, lifespan and lease left empty (= the rmw defaults: none)."""
-    return f"{reliability}:{durability}:{history},{depth}:,:,:{LIVELINESS_AUTOMATIC},,"
+    """The QoS part of a token: ``<reliability>:<durability>:<history>,<depth>:<deadline s>,<ns>:
+    <lifespan s>,<ns>:<liveliness>,<lease s>,<ns>``, each value left empty where it equals
+    ``rmw_qos_profile_default`` (reliable, volatile, keep last 10, no deadline, lifespan or
+    lease, system-default liveliness): default QoS is ``::,:,:,:,,``, depth 7 ``::,7:,:,:,,``
+    (the design document's example)."""
+    def given(value: int, default: int) -> str:
+        return "" if value == default else str(int(value))
+
+    return (f"{given(reliability, RELIABLE)}:{given(durability, VOLATILE)}:{given(history, KEEP_LAST)},"
+            f"{given(depth, 10)}:,:,:,,")
 
 
 @dataclass(frozen=True)

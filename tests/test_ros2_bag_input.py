@@ -123,3 +123,17 @@ def test_replay_publishes_the_bags_frames_into_the_graph(tmp_path):
     for m, p in zip(msgs, frames):
         assert m.encoding == "weldseam/frame"
         np.testing.assert_array_equal(m.arrays["points"], p)
+
+
+def test_the_replay_node_is_a_camera_playing_a_ros2_bag(tmp_path):
+    from weldseam.graph.testing import NodeHarness
+    from weldseam.nodes.replay import Replay
+
+    frames = [grid_points(8, 10, seed=i) for i in range(2)]
+    write_bag(tmp_path / "bag", [("/cam/points", 10**9 + i * 10**7, pointcloud2(p, stamp_ns=40 + i))
+                                 for i, p in enumerate(frames)])
+    with NodeHarness(Replay, params={"path": str(tmp_path / "bag"), "rate": 0, "start_delay_s": 0}) as h:
+        got = [h.recv("frame", timeout=30) for _ in frames]
+    assert [m.stamp for m in got] == [40, 41]
+    for m, p in zip(got, frames):
+        np.testing.assert_array_equal(m.arrays["points"], p)

@@ -196,3 +196,22 @@ def test_a_bag_written_by_rosbags_gives_the_same_seam_as_the_pcd_of_the_frame(tm
     pcd, bag = (json.loads((tmp_path / n).read_text()) for n in ("pcd.json", "bag.json"))
     assert pcd["status"] == "ok" and len(pcd["path"]) > 10
     assert bag["path"] == pcd["path"] and bag["seam_points"] == pcd["seam_points"]
+
+
+def test_the_recorder_node_writes_a_ros2_bag_too(tmp_path):
+    from weldseam.graph.testing import NodeHarness
+    from weldseam.nodes.recorder import Recorder
+
+    frames = [frame_message(i) for i in range(3)]
+    with NodeHarness(Recorder, name="rec", params={"path": str(tmp_path / "bag-{time}"), "profile": "ros2"}) as h:
+        for f in frames:
+            h.send("frame", f)
+        wait_for(lambda: h.io.stats(drain=False)["inputs"]["frame"]["consumed"] == 3, what="the frames")
+    (bag,) = tmp_path.glob("bag-*")
+    ts = typestore()
+    with Reader(bag) as reader:
+        clouds = [ts.deserialize_cdr(raw, c.msgtype) for c, _, raw in reader.messages()
+                  if c.topic == "/test/rec/in/frame/points"]
+    assert len(clouds) == 3
+    for f, ros in zip(frames, clouds):
+        np.testing.assert_array_equal(cloud_xyz(ros), f.arrays["points"])

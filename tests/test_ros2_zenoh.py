@@ -19,6 +19,17 @@ from weldseam.nodes.ros2_topics import Ros2Topics
 STRING_KEY_TAIL = "std_msgs::msg::dds_::String_/RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"
 
 
+def test_keys_and_tokens_match_the_design_documents_examples():
+    from weldseam.recording import rmw_zenoh as rz
+
+    zid = "aac3178e146ba6f1fc6e6a4085e77f21"
+    assert rz.topic_key(0, "/chatter", "std_msgs/msg/String") == f"0/chatter/{STRING_KEY_TAIL}"
+    talker = rz.RosNode(0, zid, node_id=0, namespace="/", name="talker")
+    assert talker.node_token() == f"@ros2_lv/0/{zid}/0/0/NN/%/%/talker"
+    assert talker.entity_token(10, rz.PUBLISHER, "/chatter", "std_msgs/msg/String", rz.qos_string(depth=7)) == \
+        f"@ros2_lv/0/{zid}/0/10/MP/%/%/talker/%chatter/{STRING_KEY_TAIL}/::,7:,:,:,,"
+
+
 def seam(i: int) -> Message:
     t = np.linspace(0, 1, 9)
     path = np.stack([0.3 + 0.1 * t, 0.02 * np.sin(3 * t), 0.2 + 0 * t], axis=1).astype(np.float32)
