@@ -14,6 +14,10 @@ A recording keeps every graph message twice: its exact bytes on a *graph channel
 - :mod:`~weldseam.recording.info`: ``describe_recording``, ``format_recording``
 - :mod:`~weldseam.recording.record` / :mod:`~weldseam.recording.replay`: Zenoh tap and player
 - :mod:`~weldseam.recording.live`: Foxglove WebSocket server, Zenoh bridge, ``weldseam run --foxglove``
+- ROS 2: :mod:`~weldseam.recording.ros2_bag` (reading rosbag2 bags), ``ros2_decode`` (ROS camera
+  messages -> frames), ``ros2_frames`` (a bag's frame topic), ``ros2_info``, ``ros2_replay``,
+  ``ros2_encode`` (graph messages -> ROS messages), ``ros2_writer`` (``--profile ros2``),
+  ``rmw_zenoh`` (rmw_zenoh's keys, tokens and attachments)
 
 Names load on first use (PEP 562), so ``weldseam --help`` pays for none of them.
 """
@@ -33,6 +37,10 @@ _EXPORTS = {
     "weldseam.recording.record": ("Recorder", "RecordStats"),
     "weldseam.recording.replay": ("ReplayOptions", "ReplayStats", "Replayer"),
     "weldseam.recording.live": ("FoxgloveLive", "GraphViewer", "ZenohFoxgloveBridge"),
+    "weldseam.recording.ros2_bag": ("Ros2Bag", "is_ros2_bag"),
+    "weldseam.recording.ros2_frames": ("read_bag_frame",),
+    "weldseam.recording.ros2_info": ("describe_bag", "format_bag"),
+    "weldseam.recording.ros2_writer": ("Ros2BagWriter",),
 }
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
 
@@ -51,3 +59,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs
     from weldseam.recording.replay import ReplayOptions, ReplayStats, Replayer  # noqa: F401
     from weldseam.recording.views import View, ViewOptions, Viewer, message_views  # noqa: F401
     from weldseam.recording.writer import RecordingWriter  # noqa: F401
+    from weldseam.recording.ros2_bag import Ros2Bag, is_ros2_bag  # noqa: F401
+    from weldseam.recording.ros2_frames import read_bag_frame  # noqa: F401
+    from weldseam.recording.ros2_info import describe_bag, format_bag  # noqa: F401
+    from weldseam.recording.ros2_writer import Ros2BagWriter  # noqa: F401

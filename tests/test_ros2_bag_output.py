@@ -215,3 +215,35 @@ def test_the_recorder_node_writes_a_ros2_bag_too(tmp_path):
     assert len(clouds) == 3
     for f, ros in zip(frames, clouds):
         np.testing.assert_array_equal(cloud_xyz(ros), f.arrays["points"])
+
+
+def test_the_foxglove_layout_shows_topics_that_the_recordings_hold(recorded_bag, tmp_path):
+    """Every topic the shipped layout names is written by one of the two profiles (a renamed
+    topic would leave a panel empty), and every panel of the layout tree is configured."""
+    import json
+
+    from mcap.reader import make_reader
+
+    from weldseam.recording.writer import RecordingWriter
+
+    out, sent = recorded_bag
+    layout = json.loads((REPO / "docs" / "foxglove" / "weldseam.json").read_text())
+    with Reader(out) as reader:
+        topics = {c.topic for c in reader.connections}
+    with RecordingWriter(tmp_path / "fox.mcap") as w:
+        for key, topic in (("frame", "/camera/frame"), ("seam", "/seam/seam"), ("state", "/robot/state")):
+            for m in sent[key]:
+                w.write_graph_message(topic, m)
+    with open(tmp_path / "fox.mcap", "rb") as f:
+        topics |= {c.topic for c in make_reader(f).get_summary().channels.values()}
+
+    def panels(node):
+        return [node] if isinstance(node, str) else panels(node["first"]) + panels(node["second"])
+
+    assert set(panels(layout["layout"])) <= set(layout["configById"])
+    cfg = layout["configById"]
+    named = set(cfg["3D!weldseam"]["topics"]) | {cfg["Image!depth"]["imageMode"]["imageTopic"],
+                                                  cfg["Image!depth"]["imageMode"]["calibrationTopic"],
+                                                  cfg["RawMessages!joints"]["topicPath"]}
+    named |= {p["value"].split(".")[0] for p in cfg["Plot!robot"]["paths"]}
+    assert named <= topics, named - topics
