@@ -42,7 +42,14 @@ def is_ros2_mcap(rec: Recording) -> bool:
     header = rec.header()
     if header is not None and header.profile == "ros2":
         return True
-    return any(ch.message_encoding == CDR for ch, _ in _channels(rec))
+    if rec.indexed:
+        return any(ch.message_encoding == CDR for ch in rec.summary.channels.values())
+    from mcap.records import Channel
+
+    for record, _ in rec._scan():  # a cut file: its first channel tells (no need to read it all)
+        if isinstance(record, Channel):
+            return record.message_encoding == CDR
+    return False
 
 
 def is_ros2_bag(path: str | os.PathLike) -> bool:
@@ -125,9 +132,12 @@ class Ros2Bag:
         """ROS type of every topic (``sensor_msgs/msg/PointCloud2``), in the order declared."""
         out: dict[str, str] = {}
         if self.storage == "sqlite3":
-            with self._sqlite() as reader:
+            reader = self._sqlite()
+            try:
                 for c in reader.connections:
                     out.setdefault(c.topic, c.msgtype)
+            finally:
+                reader.close()
             return out
         for f in self.files:
             with Recording(f) as rec:

@@ -111,7 +111,7 @@ def image_frame(msg: Any, topic: str, intrinsics: CameraIntrinsics | None, info_
                          f"(expected {', '.join(DEPTH_ENCODINGS)})")
     if intrinsics is None:
         raise InputError(f"{topic}: depth Image without a sensor_msgs/msg/CameraInfo to back-project it "
-                         f"(none in the bag before this image)")
+                         f"(the bag has none)")
     code, scale = enc
     dtype = np.dtype((">" if msg.is_bigendian else "<") + code)
     h, w, step = int(msg.height), int(msg.width), int(msg.step)

@@ -65,7 +65,17 @@ def camera_info_topic(bag: Ros2Bag, image_topic: str) -> str | None:
 
 
 def iter_bag_frames(bag: Ros2Bag, topic: str | None = None) -> Iterator[tuple[int, int, Frame]]:
-    """``(index, log_time, frame)`` for every frame on the chosen topic, in log-time order."""
+    """``(index, log_time, frame)`` for every frame on the chosen topic, in log-time order.
+    A message that cannot be read is an :class:`InputError` naming the bag and the topic."""
+    try:
+        yield from _frames(bag, topic)
+    except InputError as exc:
+        if exc.path is None:
+            raise InputError(exc.message, bag.path) from None
+        raise
+
+
+def _frames(bag: Ros2Bag, topic: str | None) -> Iterator[tuple[int, int, Frame]]:
     topic = choose_frame_topic(bag, topic)
     msgtype = bag.topics()[topic]
     if msgtype == dec.POINTCLOUD2:

@@ -137,3 +137,17 @@ def test_the_replay_node_is_a_camera_playing_a_ros2_bag(tmp_path):
     assert [m.stamp for m in got] == [40, 41]
     for m, p in zip(got, frames):
         np.testing.assert_array_equal(m.arrays["points"], p)
+
+
+def test_a_sqlite3_bag_folder_is_read_too(tmp_path):
+    from rosbags.rosbag2 import Writer
+
+    from _ros2_helpers import typestore
+
+    pts = grid_points(4, 6, seed=3)
+    ts = typestore()
+    with Writer(tmp_path / "bag", version=8) as w:  # rosbags' default storage: sqlite3, as Humble records
+        c = w.add_connection("/points", "sensor_msgs/msg/PointCloud2", typestore=ts)
+        w.write(c, 5, ts.serialize_cdr(pointcloud2(pts), "sensor_msgs/msg/PointCloud2"))
+    assert (tmp_path / "bag" / "bag.db3").exists()
+    np.testing.assert_array_equal(read_cloud(tmp_path / "bag").points, pts)
