@@ -45,8 +45,7 @@ def read_cloud(path: str | os.PathLike, frame: int = 0, *, topic: str | None = N
 
     ``frame`` picks the Nth depth frame of a recording or bag, ``topic`` its topic.
     Organized clouds without stored intrinsics get intrinsics estimated from their
-    pixel grid. With
-    ``require_valid`` a cloud without a single finite point is an error.
+    pixel grid. With ``require_valid`` a cloud without a single finite point is an error.
     """
     path = os.fspath(path)
     kind = sniff(path)
