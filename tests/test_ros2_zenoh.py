@@ -98,6 +98,15 @@ def test_a_ros2_session_discovers_the_seam_by_liveliness_and_decodes_a_nav_msgs_
     params = {"connect": [endpoint], "domain_id": 7, "command_key": "weldseam/z/robot/command"}
     with NodeHarness(Ros2Topics, name="ros2", params=params) as h:
         h.send("seam", seam(0))
+        h.send("frame", Message("weldseam/frame", stamp=5, arrays={"points": np.ones((4, 6, 3), np.float32)}))
+        h.send("state", Message("weldseam/robot_state", stamp=6, frame_id="robot_base",
+                                arrays={"position": np.array([0.4, 0.0, 0.3]), "joints": np.zeros(5)}))
+        wanted = {("/weldseam/frame/points", "sensor_msgs::msg::dds_::PointCloud2_"),
+                  ("/weldseam/seam/seam_points", "sensor_msgs::msg::dds_::PointCloud2_"),
+                  ("/weldseam/state/pose", "geometry_msgs::msg::dds_::PoseStamped_"),
+                  ("/weldseam/state/joints", "sensor_msgs::msg::dds_::JointState_")}
+        wait_for(lambda: wanted <= {(t["topic"], t["type"]) for t in map(parse_token, tokens(session))
+                                    if t["kind"] == "MP"}, what="the cell's topics in the ROS 2 graph")
         node = wait_for(lambda: [t for t in map(parse_token, tokens(session)) if t["kind"] == "NN"], what="node token")
         assert node[0]["node"] == "weldseam" and node[0]["namespace"] == "/weldseam"
         pub = wait_for(lambda: [t for t in map(parse_token, tokens(session))
