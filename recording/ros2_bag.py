@@ -121,6 +121,10 @@ class Ros2Bag:
                                  self.path)
             if self.storage not in ("mcap", "sqlite3"):
                 raise InputError(f"bag storage {self.storage!r} is not supported (mcap or sqlite3)", self.path)
+            mode = str(info.get("compression_mode") or "").lower()
+            if self.storage == "mcap" and mode in ("file", "message"):
+                raise InputError(f"bag is compressed per {mode} ({info.get('compression_format')}); "
+                                 f"run 'ros2 bag decompress' first", self.path)
             self.files = files
         else:
             self.files = [self.path]
