@@ -135,6 +135,14 @@ def test_a_ros2_session_discovers_the_seam_by_liveliness_and_decodes_a_nav_msgs_
     att = read_attachment(attachment)
     assert att["sequence_number"] >= 1 and abs(att["source_timestamp"] - time.time_ns()) < 600e9
     assert len(att["source_gid"]) == 16
+    # zenoh-ext's own deserializer reads it as (string, int64, string, int64, string, [u8; 16])
+    import zenoh
+    from zenoh.ext import Int64, UInt8, z_deserialize
+
+    fields = z_deserialize(tuple[str, Int64, str, Int64, str, tuple[(UInt8,) * 16]], zenoh.ZBytes(attachment))
+    assert fields[0::2] == ("sequence_number", "source_timestamp", "source_gid")
+    assert (fields[1], fields[3], bytes(fields[5])) == (att["sequence_number"], att["source_timestamp"],
+                                                        att["source_gid"])
 
 
 def test_ros2_string_commands_reach_the_robot_command_key_and_others_are_dropped(ros_side):
