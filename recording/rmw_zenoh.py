@@ -11,16 +11,16 @@ From rmw_zenoh's design document (``docs/design.md`` of ros2/rmw_zenoh):
   <node name>[/<topic>/<type>/<hash>/<qos>]``, kind ``NN`` (node), ``MP`` (publisher),
   ``MS`` (subscription), with ``/`` inside names replaced by ``%`` and empty parts ``%``;
 * payloads are CDR with its 4-byte encapsulation header (``00 01 00 00``: little-endian);
-* every sample has an attachment: ``"sequence_number"``, int64, ``"source_timestamp"``,
-  int64 ns, ``"source_gid"``, 16 bytes, in Zenoh's own serialization (zenoh-ext: strings
-  as a LEB128 length + UTF-8, integers little-endian, a fixed-size array with no length).
+* every sample has an attachment: sequence number (int64), source timestamp (int64 ns) and
+  source GID (16 bytes) in Zenoh's own serialization (zenoh-ext: integers little-endian, the
+  GID as a byte sequence: a LEB128 length, 16, then the bytes): 33 bytes.
 
-Checked here: the RIHS01 hashes (rosbags' ``hash_rihs01``; ``std_msgs/msg/String`` gives the
-design document's ``RIHS01_df668c74...``), the key layout and the token layout of the
-document's examples. Not checked against a running ROS 2 (none on this machine, and no
-independent implementation of the mapping on PyPI): the QoS field of the tokens
-(:func:`qos_string`) and the attachment's exact layout follow our reading of rmw_zenoh's
-``liveliness_utils.cpp`` and ``attachment_helpers.cpp``.
+Checked (``tests/test_ros2_zenoh.py``): the RIHS01 hashes (rosbags' ``hash_rihs01``;
+``std_msgs/msg/String`` gives the design document's ``RIHS01_df668c74...``); keys and tokens
+against the design document's examples and against zenoh-ros2-sdk (ROBOTIS, PyPI), an
+independent implementation of the same mapping, whose token builders, QoS codec,
+attachment reader and ``ros2 topic list``-style discovery agree with ours. Not checked
+against a running ROS 2 (none on this machine).
 """
 
 from __future__ import annotations
@@ -64,15 +64,15 @@ def topic_key(domain_id: int, topic: str, ros_type: str) -> str:
 def qos_string(*, reliability: int = RELIABLE, durability: int = VOLATILE, history: int = KEEP_LAST,
                depth: int = 10) -> str:
     """The QoS part of a token: ``<reliability>:<durability>:<history>,<depth>:<deadline s>,<ns>:
-    <lifespan s>,<ns>:<liveliness>,<lease s>,<ns>``, each value left empty where it equals
-    ``rmw_qos_profile_default`` (reliable, volatile, keep last 10, no deadline, lifespan or
-    lease, system-default liveliness): default QoS is ``::,:,:,:,,``, depth 7 ``::,7:,:,:,,``
-    (the design document's example)."""
+    <lifespan s>,<ns>:<liveliness>,<lease s>,<ns>``, each value left empty where it is the
+    rmw default (reliable, volatile, keep last, no deadline, lifespan or lease, automatic
+    liveliness) except the depth of a keep-last history: default QoS is ``::,10:,:,:,,``,
+    depth 7 ``::,7:,:,:,,`` (the design document's example)."""
     def given(value: int, default: int) -> str:
         return "" if value == default else str(int(value))
 
-    return (f"{given(reliability, RELIABLE)}:{given(durability, VOLATILE)}:{given(history, KEEP_LAST)},"
-            f"{given(depth, 10)}:,:,:,,")
+    depth_part = str(int(depth)) if history == KEEP_LAST else ""
+    return f"{given(reliability, RELIABLE)}:{given(durability, VOLATILE)}:{given(history, KEEP_LAST)},{depth_part}:,:,:,,"
 
 
 @dataclass(frozen=True)
@@ -103,21 +103,19 @@ class RosNode:
         return hashlib.sha256(f"{self.zid}/{self.node_id}/{entity_id}".encode()).digest()[:16]
 
 
-def _zstring(text: str) -> bytes:
-    data = text.encode()
-    n, out = len(data), bytearray()
-    while True:  # LEB128 length, as zenoh-ext writes sequence lengths
+def _leb128(n: int) -> bytes:
+    out = bytearray()
+    while True:
         byte = n & 0x7F
         n >>= 7
         out.append(byte | (0x80 if n else 0))
         if not n:
-            return bytes(out) + data
+            return bytes(out)
 
 
 def attachment(sequence_number: int, source_timestamp_ns: int, source_gid: bytes) -> bytes:
     """The attachment rmw_zenoh reads from every sample (see the module notes)."""
     if len(source_gid) != 16:
         raise ValueError("source_gid must be 16 bytes")
-    return (_zstring("sequence_number") + struct.pack("<q", int(sequence_number))
-            + _zstring("source_timestamp") + struct.pack("<q", int(source_timestamp_ns))
-            + _zstring("source_gid") + bytes(source_gid))
+    return (struct.pack("<q", int(sequence_number)) + struct.pack("<q", int(source_timestamp_ns))
+            + _leb128(len(source_gid)) + bytes(source_gid))

@@ -19,7 +19,11 @@ from weldseam.nodes.ros2_topics import Ros2Topics
 STRING_KEY_TAIL = "std_msgs::msg::dds_::String_/RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"
 
 
-def test_keys_and_tokens_match_the_design_documents_examples():
+def test_keys_and_tokens_match_the_design_documents_examples_and_zenoh_ros2_sdk():
+    from zenoh_ros2_sdk.entity import EndpointEntity, EntityKind, NodeEntity
+    from zenoh_ros2_sdk.keyexpr import endpoint_liveliness_keyexpr, node_liveliness_keyexpr, topic_keyexpr
+    from zenoh_ros2_sdk.qos import QosDurability, QosProfile, QosReliability
+
     from weldseam.recording import rmw_zenoh as rz
 
     zid = "aac3178e146ba6f1fc6e6a4085e77f21"
@@ -28,6 +32,22 @@ def test_keys_and_tokens_match_the_design_documents_examples():
     assert talker.node_token() == f"@ros2_lv/0/{zid}/0/0/NN/%/%/talker"
     assert talker.entity_token(10, rz.PUBLISHER, "/chatter", "std_msgs/msg/String", rz.qos_string(depth=7)) == \
         f"@ros2_lv/0/{zid}/0/10/MP/%/%/talker/%chatter/{STRING_KEY_TAIL}/::,7:,:,:,,"
+
+    # the same entities built by an independent implementation of the mapping
+    ours = rz.RosNode(3, zid, node_id=2, namespace="/weldseam", name="weldseam")
+    theirs = NodeEntity(domain_id=3, session_id=zid, node_id=2, node_name="weldseam", namespace="/weldseam")
+    assert ours.node_token() == node_liveliness_keyexpr(theirs)
+    dds, rihs = "nav_msgs::msg::dds_::Path_", typestore().hash_rihs01("nav_msgs/msg/Path")
+    for kind, their_kind in ((rz.PUBLISHER, EntityKind.PUBLISHER), (rz.SUBSCRIPTION, EntityKind.SUBSCRIPTION)):
+        ep = EndpointEntity(node=theirs, entity_id=5, kind=their_kind, name="/weldseam/seam/path", dds_type_name=dds,
+                            type_hash=rihs, qos=QosProfile().encode())
+        assert ours.entity_token(5, kind, "/weldseam/seam/path", "nav_msgs/msg/Path", rz.qos_string()) == \
+            endpoint_liveliness_keyexpr(ep)
+    assert rz.topic_key(3, "/weldseam/seam/path", "nav_msgs/msg/Path") == topic_keyexpr(3, "/weldseam/seam/path", dds,
+                                                                                          rihs)
+    latched = QosProfile.decode(rz.qos_string(durability=rz.TRANSIENT_LOCAL, depth=1))
+    assert (latched.reliability, latched.durability, latched.history_depth) == \
+        (QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, 1)
 
 
 def seam(i: int) -> Message:
@@ -54,39 +74,29 @@ def parse_token(key: str) -> dict:
 
 
 def read_attachment(data: bytes) -> dict:
-    """zenoh-ext serialization read by hand: LEB128-length strings, int64 LE, 16 raw gid bytes."""
-    pos, out = 0, {}
-
-    def string():
-        nonlocal pos
-        n = shift = 0
-        while True:
-            b = data[pos]
-            pos += 1
-            n |= (b & 0x7F) << shift
-            shift += 7
-            if not b & 0x80:
-                break
-        s = data[pos:pos + n].decode()
-        pos += n
-        return s
-
-    for name, size in (("sequence_number", 8), ("source_timestamp", 8), ("source_gid", 16)):
-        assert string() == name
-        raw = data[pos:pos + size]
-        out[name] = struct.unpack("<q", raw)[0] if size == 8 else raw
-        pos += size
-    assert pos == len(data)
-    return out
+    """By hand: int64 sequence number, int64 timestamp, LEB128 length, the GID bytes."""
+    seq, stamp = struct.unpack_from("<qq", data)
+    n, pos, shift = 0, 16, 0
+    while True:
+        b = data[pos]
+        pos += 1
+        n |= (b & 0x7F) << shift
+        shift += 7
+        if not b & 0x80:
+            break
+    assert pos + n == len(data)
+    return {"sequence_number": seq, "source_timestamp": stamp, "source_gid": data[pos:]}
 
 
 @pytest.fixture()
 def ros_side():
-    """The 'ROS 2' side: a plain Zenoh session on loopback that the node connects to (as to rmw_zenohd)."""
+    """The 'ROS 2' side: a Zenoh router on loopback, as rmw_zenohd is, which the node connects to."""
     import zenoh
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with zenoh.open(zenoh_config(listen=endpoint)) as session:
+    config = zenoh_config(listen=endpoint)
+    config.insert_json5("mode", '"router"')
+    with zenoh.open(config) as session:
         yield session, endpoint
 
 
@@ -113,6 +123,23 @@ def test_a_ros2_session_discovers_the_seam_by_liveliness_and_decodes_a_nav_msgs_
                                 if t["kind"] == "MP" and t["topic"] == "/weldseam/seam/path"], what="path token")[0]
         assert pub["type"] == "nav_msgs::msg::dds_::Path_" and pub["zid"] == node[0]["zid"]
         assert pub["hash"] == typestore().hash_rihs01("nav_msgs/msg/Path")
+        # what `ros2 topic list --show-types` does, as zenoh-ros2-sdk implements it
+        from zenoh_ros2_sdk.discovery import get_topic_names_and_types
+        from zenoh_ros2_sdk.session import ZenohSession
+
+        port = int(endpoint.rsplit(":", 1)[1])
+        try:
+            def topic_list():
+                found = dict(get_topic_names_and_types(domain_id=7, router_port=port, timeout=2.0))
+                return found if {"/weldseam/seam/path", "/weldseam/command", "/weldseam/frame/points"} <= set(found) \
+                    else None
+
+            listed = wait_for(topic_list, what="zenoh-ros2-sdk's topic list")
+        finally:
+            ZenohSession.get_instance("127.0.0.1", port).close()
+        assert listed["/weldseam/seam/path"] == ["nav_msgs/msg/Path"]
+        assert listed["/weldseam/command"] == ["std_msgs/msg/String"]
+        assert listed["/weldseam/frame/points"] == ["sensor_msgs/msg/PointCloud2"]
         key = f"{pub['domain']}/{pub['topic'].lstrip('/')}/{pub['type']}/{pub['hash']}"
         got = []
         sub = session.declare_subscriber(key, lambda s: got.append((s.payload.to_bytes(), s.attachment.to_bytes())))
@@ -135,14 +162,16 @@ def test_a_ros2_session_discovers_the_seam_by_liveliness_and_decodes_a_nav_msgs_
     att = read_attachment(attachment)
     assert att["sequence_number"] >= 1 and abs(att["source_timestamp"] - time.time_ns()) < 600e9
     assert len(att["source_gid"]) == 16
-    # zenoh-ext's own deserializer reads it as (string, int64, string, int64, string, [u8; 16])
+    # zenoh-ext's own deserializer, and zenoh-ros2-sdk's reader, read the same three values
     import zenoh
-    from zenoh.ext import Int64, UInt8, z_deserialize
+    from zenoh.ext import Int64, z_deserialize
+    from zenoh_ros2_sdk.attachment import Attachment
 
-    fields = z_deserialize(tuple[str, Int64, str, Int64, str, tuple[(UInt8,) * 16]], zenoh.ZBytes(attachment))
-    assert fields[0::2] == ("sequence_number", "source_timestamp", "source_gid")
-    assert (fields[1], fields[3], bytes(fields[5])) == (att["sequence_number"], att["source_timestamp"],
-                                                        att["source_gid"])
+    assert z_deserialize(tuple[Int64, Int64, bytes], zenoh.ZBytes(attachment)) == \
+        (att["sequence_number"], att["source_timestamp"], att["source_gid"])
+    theirs = Attachment.from_bytes(attachment)
+    assert (theirs.sequence_id, theirs.timestamp_ns, theirs.gid) == \
+        (att["sequence_number"], att["source_timestamp"], att["source_gid"])
 
 
 def test_ros2_string_commands_reach_the_robot_command_key_and_others_are_dropped(ros_side):
