@@ -150,6 +150,24 @@ class Ros2Bag:
                         out.setdefault(ch.topic, schema.name)
         return out
 
+    def custom_data(self) -> dict[str, str]:
+        """``custom_data`` of the bag's rosbag2 metadata: from ``metadata.yaml``, or for a lone
+        MCAP file from the ``rosbag2`` metadata record rosbag2 (and rosbags) write into it."""
+        if self.metadata is not None:
+            return dict(self.metadata.get("custom_data") or {})
+        with Recording(self.path) as rec:
+            text = rec.metadata().get("rosbag2", {}).get("serialized_metadata")
+        if not text:
+            return {}
+        try:
+            from ruamel.yaml import YAML
+
+            doc = YAML(typ="safe").load(text)
+            info = doc.get("rosbag2_bagfile_information", doc) if isinstance(doc, dict) else {}
+            return dict(info.get("custom_data") or {})
+        except Exception:  # a damaged record only costs the hint
+            return {}
+
     def describe_topics(self) -> str:
         return ", ".join(f"{t} ({ty})" for t, ty in self.topics().items()) or "none"
 

@@ -2,7 +2,8 @@
 
 A frame topic is a ``sensor_msgs/msg/PointCloud2`` topic, or a ``sensor_msgs/msg/Image``
 topic whose first message is a depth image (``16UC1``, ``mono16``, ``32FC1``; colour
-images are not frames). With several, the caller must choose (``--topic``). A depth
+images are not frames). With several, the caller must choose (``--topic``), unless the
+bag's ``custom_data`` names one (``weldseam.frame_topic``, as ``--profile ros2`` writes). A depth
 image is paired with the ``sensor_msgs/msg/CameraInfo`` published beside it (the ROS
 convention: ``.../image_rect_raw`` and ``.../camera_info`` in one namespace), or the
 bag's only CameraInfo topic; each image uses the latest CameraInfo logged before it
@@ -47,6 +48,9 @@ def choose_frame_topic(bag: Ros2Bag, topic: str | None = None) -> str:
     if not found:
         raise InputError(f"no PointCloud2 or depth Image topic; topics found: {bag.describe_topics()}", bag.path)
     if len(found) > 1:
+        named = bag.custom_data().get("weldseam.frame_topic")  # a bag weldseam recorded says which
+        if named in found:
+            return named
         raise InputError(f"{len(found)} topics hold frames ({', '.join(found)}); choose one with --topic", bag.path)
     return next(iter(found))
 

@@ -25,6 +25,7 @@ from weldseam.graph.message import Message, MessageError, decode
 from weldseam.recording import ros2_encode as enc
 
 ROSBAG2_VERSION = 8  # what Jazzy's rosbag2 writes
+FRAME_TOPIC_KEY = "weldseam.frame_topic"  # custom_data: the topic weldseam reads frames from
 
 
 def _qos(transient_local: bool = False):
@@ -50,6 +51,7 @@ class Ros2BagWriter:
             raise InputError("already exists (a ROS 2 bag is a new folder, as ros2 bag record -o makes)",
                              self.folder)
         self._writer = Writer(self.folder, version=ROSBAG2_VERSION, storage_plugin=StoragePlugin.MCAP)
+        self._custom: dict[str, str] = {}
         for k, v in (metadata or {}).items():
             self._writer.set_custom_data(f"weldseam.{k}", str(v))
         self._writer.open()
@@ -86,6 +88,10 @@ class Ros2BagWriter:
                 sys.stderr.write(f"warning: {topic}: not recorded as ROS 2 ({type(exc).__name__}: {exc})\n")
             return
         for ros_topic, msgtype, message in converted:
+            if msgtype == enc.POINTCLOUD2 and ros_topic.endswith("/points") and FRAME_TOPIC_KEY not in self._custom:
+                # the camera's clouds, among the other PointCloud2 topics (seam points): what extract reads
+                self._custom[FRAME_TOPIC_KEY] = ros_topic
+                self._writer.set_custom_data(FRAME_TOPIC_KEY, ros_topic)
             self.write_ros(ros_topic, msgtype, message, log_time)
 
     def write_graph_bytes(self, topic: str, data: bytes | memoryview, log_time: int, *,

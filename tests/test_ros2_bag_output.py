@@ -176,8 +176,10 @@ def test_weldseam_reads_its_own_ros2_bag_back(recorded_bag):
     out, sent = recorded_bag
     res = run_cli("info", out)
     assert res.returncode == 0 and "/camera/frame/points" in res.stdout
-    np.testing.assert_array_equal(read_cloud(out, frame=2, topic="/camera/frame/points").points,
-                                  sent["frame"][2].arrays["points"])
+    # seam points are PointCloud2 too; the bag says which topic holds the camera's frames
+    (mcap_file,) = out.glob("*.mcap")
+    for bag in (out, mcap_file):
+        np.testing.assert_array_equal(read_cloud(bag, frame=2).points, sent["frame"][2].arrays["points"])
 
 
 def test_a_bag_written_by_rosbags_gives_the_same_seam_as_the_pcd_of_the_frame(tmp_path):
