@@ -129,11 +129,17 @@ class Ros2Bag:
         else:
             self.files = [self.path]
         self.truncations: list[str] = []
+        self._topics: dict[str, str] | None = None  # a bag does not change while it is read
 
     # -- topics ---------------------------------------------------------------------------
 
     def topics(self) -> dict[str, str]:
         """ROS type of every topic (``sensor_msgs/msg/PointCloud2``), in the order declared."""
+        if self._topics is None:
+            self._topics = self._read_topics()
+        return dict(self._topics)
+
+    def _read_topics(self) -> dict[str, str]:
         out: dict[str, str] = {}
         if self.storage == "sqlite3":
             reader = self._sqlite()
