@@ -42,7 +42,7 @@ POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 JOINT_STATE = "sensor_msgs/msg/JointState"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 TF_STATIC = "/tf_static"
-FLOAT32, UINT32 = 7, 6  # sensor_msgs/msg/PointField datatypes
+FLOAT32 = 7  # sensor_msgs/msg/PointField datatype
 
 
 def _types():
