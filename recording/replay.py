@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Iterator
 
 from weldseam.errors import InputError
@@ -107,15 +107,34 @@ def paced(messages: Iterator[RecordedMessage], rate: float, stop: threading.Even
             yield m, 0.0
 
 
+def open_playable(path: str, topics: tuple[str, ...] | None = None):
+    """A weldseam recording, or a rosbag2 bag's frames (one topic: the only one, or ``topics[0]``)."""
+    from weldseam.recording.ros2_bag import is_ros2_bag
+
+    if not is_ros2_bag(path):
+        return Recording(path)
+    from weldseam.recording.ros2_replay import BagFrames
+
+    topics = topics or ()
+    if len(topics) > 1:
+        raise InputError("a ROS 2 bag plays one frame topic; give one with --topics", path)
+    return BagFrames(path, topics[0] if topics else None)
+
+
 class Replayer:
-    """Publishes ``path`` into ``session``; use :meth:`run` (blocking) then :meth:`close`."""
+    """Publishes ``path`` into ``session``; use :meth:`run` (blocking) then :meth:`close`.
+
+    ``path`` is a weldseam recording (its graph channels, byte for byte) or a rosbag2 bag
+    (its frames as ``weldseam/frame`` messages on ``camera/frame``)."""
 
     def __init__(self, session: Any, path: str | os.PathLike, *, cell: str | None = None,
                  options: ReplayOptions = ReplayOptions()):
         self.session = session
         self.path = os.fspath(path)
         self.options = options
-        self.recording = Recording(self.path)
+        self.recording = open_playable(self.path, options.topics)
+        if not isinstance(self.recording, Recording):
+            self.options = replace(options, topics=None)  # the bag's frame topic is chosen already
         self.cell = cell or recorded_cell(self.recording) or schemas.DEFAULT_CELL
         self._publishers: dict[str, Any] = {}
         self.stats = ReplayStats()
@@ -124,6 +143,10 @@ class Replayer:
         """Zenoh keys this replay publishes on (from the summary, or a scan)."""
         from mcap.records import Channel
 
+        from weldseam.recording.ros2_replay import BagFrames
+
+        if isinstance(self.recording, BagFrames):
+            return self.recording.keys(self.cell)
         if self.recording.indexed:
             chans = list(self.recording.summary.channels.values())
         else:
