@@ -58,3 +58,24 @@ def test_bench_bad_file_is_one_error_line(tmp_path):
 def test_bench_rejects_unknown_stage():
     r = run_cli("bench", "--stage", "teleport")
     assert r.returncode == 2 and r.stderr.startswith("error:")
+
+
+def test_bench_extract_reports_the_frame_costs(tmp_path):
+    scene = tmp_path / "scene.pcd"
+    r = run_cli("sim", "scene", "--family", "paper_straight", "--seed", "3", "--out", scene)
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "extract.json"
+    r = run_cli("bench", "--cloud", scene, "--stage", "extract", "--repeat", "3", "--json", out)
+    assert r.returncode == 0, r.stderr
+    (row,) = json.loads(out.read_text())
+    assert FIELDS | {"ms_p90", "stages_ms", "host_syncs", "allocations_after_warmup", "launches"} <= set(row)
+    assert row["stage"] == "extract" and row["n_points"] == 512 * 424 and row["status"] == "ok"
+    assert row["ms_min"] <= row["ms_median"] <= row["ms_p90"] <= row["ms_max"]
+    # The stages the pipeline ran, each timed; their sum is the frame, give or take the glue.
+    assert {"flying_pixels", "support_plane", "roi", "normals", "edges", "parts", "interface", "path"} <= set(
+        row["stages_ms"])
+    assert sum(row["stages_ms"].values()) <= row["ms_max"]
+    # Buffers are kept between frames: a warm frame allocates nothing on the device.
+    assert row["allocations_after_warmup"] == 0
+    assert row["launches"] > 10 and row["host_syncs"] > 0
+    assert row["out_size"] > 0
