@@ -193,14 +193,14 @@ class SeamExtractor:
                              hc_canny_high=p.edges.hc_canny_high, depth_discontinuity=p.edges.depth_discontinuity,
                              max_search_neighbors=p.edges.max_search_neighbors), device=self.device)
         timer.lap("edges")
-        dbg["edges"] = edges.labels
+        dbg["edges"] = roi.paste(edges.labels)
         hc = (edges.labels & EDGELABEL_HIGH_CURVATURE) != 0
 
         # Branch 1: the two halves.
         work = find_workpiece(points, valid, obj, nres.normals, hc, focal, p, self.device, self._proximity)
         timer.lap("parts")
         dbg["parts"] = [roi.to_frame(pt.pixels) for pt in work.parts]
-        dbg["barrier"] = work.barrier
+        dbg["barrier"] = roi.paste(work.barrier) if work.barrier is not None else None
         if len(work.parts) < 2:
             if not work.objects:
                 return fail(work.reason or "one part only")
