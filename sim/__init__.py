@@ -22,6 +22,7 @@ _EXPORTS = {
                             "ToFNoise", "apply_noise"),
     "weldseam.sim._render": ("Renderer", "RenderOutput", "SceneMesh"),
     "weldseam.sim._scene": ("SimScene", "render_scene", "render_sequence", "save_scene"),
+    "weldseam.sim._scan": ("SimScan", "render_scan", "save_scan"),
     "weldseam.sim._truth": ("GroundTruth", "SeamTruth", "load_truth", "truth_paths"),
     "weldseam.sim._preview": ("preview_image", "write_preview"),
 }
@@ -41,5 +42,6 @@ if TYPE_CHECKING:  # for type checkers and IDEs
                                      SystematicBias, ToFNoise, apply_noise)
     from weldseam.sim._preview import preview_image, write_preview  # noqa: F401
     from weldseam.sim._render import Renderer, RenderOutput, SceneMesh  # noqa: F401
+    from weldseam.sim._scan import SimScan, render_scan, save_scan  # noqa: F401
     from weldseam.sim._scene import SimScene, render_scene, render_sequence, save_scene  # noqa: F401
     from weldseam.sim._truth import GroundTruth, SeamTruth, load_truth, truth_paths  # noqa: F401

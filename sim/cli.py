@@ -2,6 +2,7 @@
 
     weldseam sim scene --family paper_curved --seed 3 --out scene.pcd [--preview scene.png]
     weldseam sim sequence --family paper_straight --seed 1 --frames 30 --out DIR
+    weldseam sim scan --family plates_straight --views 5 --out scan.pcd [--voxel M] [--crop M]
     weldseam sim list
 
 Nothing heavy is imported until a handler runs.
@@ -40,6 +41,37 @@ def register(sub) -> None:
                      help="direction of travel in the table plane, deg (default: from the seed)")
     seq.add_argument("--preview", action="store_true", help="also write frame_NNNNNN.preview.png per frame")
     seq.set_defaults(func=_sequence)
+
+    scan = ssub.add_parser("scan", help="a robot-mounted sensor's sweep: views merged into one unorganized PCD",
+                           description="Render VIEWS views of a sensor sweeping above the workpiece, each with its "
+                                       "own noise, merged in the world frame (table top z = 0, z up, metres) and "
+                                       "written unorganized (fields x y z label, VIEWPOINT 0 0 0 1 0 0 0), plus "
+                                       "<stem>.gt.json in the same frame.")
+    scan.add_argument("--family", required=True, help="workpiece family (see `weldseam sim list`)")
+    scan.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    scan.add_argument("--out", required=True, help="output cloud, *.pcd")
+    scan.add_argument("--views", type=int, default=5, help="viewpoints along the sweep, 1-64 (default 5)")
+    scan.add_argument("--camera", default="kinect_v2", help="sensor model (default kinect_v2)")
+    scan.add_argument("--noise", default=None, help="noise model (default: the camera's own)")
+    scan.add_argument("--height", type=float, default=None, metavar="M",
+                      help="sensor height above the workpiece centre, m (default: the camera's working distance "
+                           "+-10%%)")
+    scan.add_argument("--sweep", type=float, default=70.0, metavar="DEG",
+                      help="full angle of the pass seen from the workpiece, deg (default 70)")
+    scan.add_argument("--gap", type=float, default=None, metavar="M", help="gap between the halves, m")
+    scan.add_argument("--clutter", type=int, default=None, metavar="N", help="clutter objects, 0-3")
+    scan.add_argument("--voxel", type=float, default=None, metavar="M",
+                      help="thin the merged cloud to one centroid per voxel of this size, m (default: no thinning)")
+    scan.add_argument("--crop", type=float, default=None, metavar="M",
+                      help="keep a box of this half-width around the workpiece, from 5 cm below the table top to "
+                           "M above it, m (default: no cropping)")
+    scan.add_argument("--base-tilt", type=float, default=0.0, metavar="DEG",
+                      help="robot base tilted by this angle about its x axis: the table is not z = 0 (default 0)")
+    scan.add_argument("--encoding", default="binary_compressed", choices=("ascii", "binary", "binary_compressed"),
+                      help="PCD encoding (default binary_compressed)")
+    scan.add_argument("--systematic", action="store_true", help="add the default systematic depth bias")
+    scan.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
+    scan.set_defaults(func=_scan)
 
     lst = ssub.add_parser("list", help="list the workpiece families, cameras and noise models",
                           description="List the workpiece families, cameras and noise models.")
@@ -148,6 +180,46 @@ def _sequence(args) -> int:
     per_frame = f", then {later[len(later) // 2] * 1000:.0f} ms/frame (median)" if later else ""
     print(f"{out}: {args.frames} frames of {args.family} seed {args.seed} at {args.fps:g} fps, "
           f"{args.speed:g} mm/s; first frame {render_s[0] * 1000:.0f} ms{per_frame}; total {total:.1f} s")
+    return 0
+
+
+def _scan(args) -> int:
+    import numpy as np
+
+    from weldseam.errors import InputError
+    from weldseam.sim._cameras import camera
+    from weldseam.sim._families import family
+    from weldseam.sim._noise import noise_model
+
+    family(args.family)
+    camera(args.camera)
+    if args.noise is not None:
+        noise_model(args.noise)
+    if not args.out.lower().endswith(".pcd"):
+        raise InputError("the simulated scan is written as PCD; name the output *.pcd", args.out)
+    if not (-60.0 <= args.base_tilt <= 60.0):
+        raise InputError(f"--base-tilt {args.base_tilt} deg is outside -60-60 deg")
+    from weldseam.sim._scan import render_scan, save_scan
+    from weldseam.sim._truth import truth_paths
+
+    a = np.deg2rad(args.base_tilt)
+    base_to_world = np.eye(4)
+    base_to_world[1:3, 1:3] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    t0 = time.perf_counter()
+    scan = render_scan(args.family, seed=args.seed, views=args.views, camera=args.camera, noise=args.noise,
+                       height=args.height, sweep_deg=args.sweep, gap=args.gap, clutter=args.clutter,
+                       voxel=args.voxel, crop=args.crop, device=args.device, systematic=bool(args.systematic),
+                       base_to_world=base_to_world)
+    ms = (time.perf_counter() - t0) * 1000
+    save_scan(scan, args.out, encoding=args.encoding)
+    t = scan.truth
+    visible = sum(int(s.visible.sum()) for s in t.seams)
+    total = sum(len(s.visible) for s in t.seams)
+    gt, _ = truth_paths(args.out)
+    print(f"{args.out}: {t.family} seed {t.seed}, {len(scan.views)} views of {t.camera}/{t.noise} at "
+          f"{t.camera_pose['height_m']:.2f} m, {len(scan.points)} points, joint {t.joint}, gap "
+          f"{t.gap_m * 1000:.1f} mm, seam {visible}/{total} samples visible, {ms:.0f} ms")
+    print(f"ground truth: {gt}")
     return 0
 
 
