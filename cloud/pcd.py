@@ -138,7 +138,38 @@ def read_pcd(path: str | os.PathLike) -> Frame:
         xyz = xyz.reshape(h["height"], h["width"], 3)
         if colors is not None:
             colors = colors.reshape(h["height"], h["width"], 3)
-    return Frame(points=xyz, colors=colors, meta={"format": "pcd", "encoding": h["data"], "fields": list(h["fields"])})
+    meta = {"format": "pcd", "encoding": h["data"], "fields": list(h["fields"])}
+    viewpoint = _viewpoint(h.get("viewpoint"), path)
+    if viewpoint is not None:
+        meta["viewpoint"] = viewpoint
+    return Frame(points=xyz, colors=colors, meta=meta)
+
+
+IDENTITY_VIEWPOINT = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+
+
+def _viewpoint(values: list[str] | None, path: str) -> list[float] | None:
+    """The header's ``VIEWPOINT tx ty tz qw qx qy qz`` (the sensor pose in the cloud's frame), or None."""
+    if values is None:
+        return None
+    try:
+        vp = [float(v) for v in values]
+    except ValueError:
+        raise InputError(f"PCD VIEWPOINT {' '.join(values)!r} is not 7 numbers", path) from None
+    if len(vp) != 7 or not np.all(np.isfinite(vp)):
+        raise InputError(f"PCD VIEWPOINT {' '.join(values)!r} is not 7 finite numbers", path)
+    if np.linalg.norm(vp[3:]) < 1e-6:
+        raise InputError("PCD VIEWPOINT has a zero rotation quaternion", path)
+    return vp
+
+
+def viewpoint_is_identity(viewpoint) -> bool:
+    """True for a missing VIEWPOINT or PCL's default ``0 0 0 1 0 0 0`` (no sensor pose recorded)."""
+    if viewpoint is None:
+        return True
+    vp = np.asarray(viewpoint, dtype=np.float64)
+    q = vp[3:] / np.linalg.norm(vp[3:])
+    return bool(np.allclose(vp[:3], 0.0, atol=1e-9) and abs(abs(q[0]) - 1.0) < 1e-9)
 
 
 def write_pcd(path: str | os.PathLike, frame: Frame, encoding: str = "binary_compressed") -> None:

@@ -1,13 +1,22 @@
 """Beyond the paper, step 10: clouds without a pixel grid (PLY scans, unorganized PCD).
 
-The cloud is in the frame it was captured in (CONTRACTS.md), so the sensor
-sat at the origin looking along +z. A virtual pinhole camera there, with the
-focal length that makes one pixel about the cloud's own point spacing,
-re-creates the grid (nearest point per pixel), and the organized pipeline runs
-on it; seam points map back to the input's own points (never invented ones).
+Which virtual camera re-creates the pixel grid (``view`` in the result):
 
-Where the cloud was merged from several viewpoints, points hidden from the
-origin are not seen; that is the limit of this mode.
+- ``sensor``: the PCD has a VIEWPOINT other than identity, i.e. the sensor's
+  pose in the cloud's frame: a virtual pinhole camera there;
+- ``origin`` (asked for explicitly): a virtual pinhole camera at the cloud's
+  origin looking along +z (a single-view cloud in its camera frame);
+- ``support_plane`` (the default without a viewpoint: merged scans in a robot's
+  base frame, PLY): a camera above the support plane, looking down its normal,
+  over each workpiece candidate (:mod:`weldseam.seam._scan_view`).
+
+For the two pinhole views the focal length makes one pixel about the cloud's
+own median point spacing at its median depth; the grid holds the nearest point
+per pixel and the organized pipeline runs on it. In every view seam points map
+back to the input's own points (never invented ones) and the path to the
+input's frame (or stays in the virtual camera's with ``output_frame="camera"``).
+Points a virtual pinhole camera cannot see (merged views, seen from the origin)
+are lost; that is why merged scans take the support-plane view.
 """
 
 from __future__ import annotations
@@ -75,19 +84,76 @@ def point_spacing(points: np.ndarray, device: str | None) -> float:
     return float(1.0 / np.sqrt(density))
 
 
-def extract_unorganized(frame: Frame, params, device: str, timer, meta):
-    from weldseam.seam.pipeline import SeamExtractor, SeamResult
+def _sensor_view(frame: Frame, pts: np.ndarray, camera_to_input: np.ndarray, kind: str, options, params,
+                 device: str, timer, meta):
+    """The virtual pinhole camera at a known sensor pose (``camera_to_input``, 4 x 4)."""
+    from weldseam.seam._scan_view import ScanResult, VirtualView, _map_back, _to_camera
 
-    pts = frame.points.reshape(-1, 3)
-    spacing = point_spacing(pts, device)
-    intr = virtual_camera(pts[np.isfinite(pts).all(1)], max(spacing, 5e-4))
+    r, t = camera_to_input[:3, :3], camera_to_input[:3, 3]
+    ok = np.isfinite(pts).all(1)
+    local = ((pts[ok].astype(np.float64) - t) @ r).astype(np.float32)
+    spacing = point_spacing(local, device)
+    intr = virtual_camera(local, max(spacing, 5e-4))
     timer.lap("organize")
+    view = {"kind": kind, "output_frame": options.output_frame,
+            "camera_to_input": np.round(camera_to_input, 6).tolist()}
     if intr is None:
-        return SeamResult("no_seam", "too few points in front of the sensor", timings_ms=timer.total(), **meta)
-    grid, owner = organize(pts, intr)
+        return ScanResult("no_seam", "too few points in front of the sensor", timings_ms=timer.total(), view=view,
+                          **meta)
+    grid, owner = organize(local, intr)
+    index = np.flatnonzero(ok)
+    owner = np.where(owner >= 0, index[np.maximum(owner, 0)], -1)
+    from weldseam.seam.pipeline import SeamExtractor
+
     result = SeamExtractor(params, device=device)(Frame(points=grid, intrinsics=intr, stamp=frame.stamp,
                                                         seq=frame.seq, frame_id=frame.frame_id))
     timer.lap("organized_pipeline")
-    result.timings_ms = timer.total() | {f"organized.{k}": v for k, v in result.timings_ms.items()}
-    result.debug["virtual_intrinsics"] = intr.to_dict()
-    return result
+    vv = VirtualView(camera_to_input, intr, grid, owner, 0, float(spacing), float(spacing))
+    result = _map_back(result, vv, pts, device)
+    result.debug.pop("seam_index", None)
+    if options.output_frame == "camera":
+        result.seam_points = _to_camera(camera_to_input, result.seam_points)
+        result.path = _to_camera(camera_to_input, result.path)
+        if len(result.torch_dir):
+            result.torch_dir = result.torch_dir @ r
+    view |= {"intrinsics": intr.to_dict(), "pixel_m": round(float(spacing), 6)}
+    out = ScanResult(result.status, result.reason, seam_points=result.seam_points, seam_side=result.seam_side,
+                     path=result.path, torch_dir=result.torch_dir, length_m=result.length_m, gap_m=result.gap_m,
+                     joint=result.joint, timings_ms=timer.total() | {f"organized.{k}": v for k, v in
+                                                                     result.timings_ms.items()},
+                     debug=result.debug | {"virtual_intrinsics": intr.to_dict()}, view=view, **meta)
+    if options.output_frame == "camera":
+        out.frame_id = "virtual_camera"
+    return out
+
+
+def extract_unorganized(frame: Frame, params, device: str, timer, meta):
+    """Route an unorganized cloud: a virtual camera at the sensor, at the origin or over the support plane.
+
+    ``frame.meta["scan"]`` (a dict or :class:`~weldseam.seam._scan_view.ScanOptions`) picks the view,
+    the up direction and the output frame; ``frame.meta["viewpoint"]`` is the PCD VIEWPOINT.
+    """
+    from weldseam.cloud.pcd import viewpoint_is_identity
+    from weldseam.errors import InputError
+    from weldseam.seam._scan_view import ScanOptions, extract_support_plane, quaternion_pose
+
+    options = ScanOptions.from_meta(frame.meta)
+    viewpoint = frame.meta.get("viewpoint")
+    kind = options.view
+    if kind == "auto":
+        kind = "support_plane" if viewpoint_is_identity(viewpoint) else "sensor"
+    pts = frame.points.reshape(-1, 3)
+    if kind == "sensor":
+        if viewpoint_is_identity(viewpoint):
+            raise InputError("the sensor view needs a PCD VIEWPOINT other than 0 0 0 1 0 0 0",
+                             frame.meta.get("path"))
+        return _sensor_view(frame, pts, quaternion_pose(viewpoint), "sensor", options, params, device, timer, meta)
+    if kind == "origin":
+        return _sensor_view(frame, pts, np.eye(4), "origin", options, params, device, timer, meta)
+    valid = pts[np.isfinite(pts).all(1)]
+    if len(valid) < 500:
+        from weldseam.seam._scan_view import ScanResult
+
+        return ScanResult("no_seam", "too few points for a support plane", timings_ms=timer.total(),
+                          view={"kind": "support_plane"}, **meta)
+    return extract_support_plane(valid.astype(np.float64), options, params, device, timer, meta)

@@ -14,7 +14,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, metavar="RESULT.json", help="result file (written atomically)")
     p.add_argument("--params", metavar="PARAMS.toml", help="override pipeline parameters")
     p.add_argument("--device", default="cpu", help="cpu (default), cuda or cuda:N")
-    p.add_argument("--frame", type=int, default=0, metavar="N", help="Nth depth frame of a recording (default 0)")
+    p.add_argument("--frame", default="0", metavar="N|world|camera",
+                   help="a number: the Nth depth frame of a recording (default 0); world or camera: the frame of "
+                        "the result of an unorganized cloud (as --output-frame)")
+    p.add_argument("--output-frame", choices=("world", "camera"), default=None,
+                   help="unorganized clouds: results in the input's own frame (world, default) or the virtual "
+                        "camera's (camera)")
+    p.add_argument("--view", choices=("auto", "support_plane", "sensor", "origin"), default="auto",
+                   help="unorganized clouds: virtual camera over the support plane, at the PCD VIEWPOINT (sensor) "
+                        "or at the origin; auto (default): sensor when the file has a VIEWPOINT other than "
+                        "identity, else support_plane")
+    p.add_argument("--up", metavar="X,Y,Z", default=None,
+                   help="unorganized clouds: the up direction in the input frame; overrides the support plane's "
+                        "normal (a part held in a fixture with no table in view)")
+    p.add_argument("--no-side-views", action="store_true",
+                   help="support_plane view: look only from above (faster; loop seams lose their flanks)")
     p.add_argument("--warmup", action="store_true", help="run once before timing (timings exclude compilation)")
     p.add_argument("--preview", metavar="PNG", help="also draw the cloud with the seam points and path")
     p.set_defaults(func=run_extract)
@@ -30,6 +44,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--noise", default=None, help="noise model (default: the camera's)")
     e.add_argument("--distance", type=float, default=None, help="camera distance in m (default: random)")
     e.add_argument("--params", metavar="PARAMS.toml", help="override pipeline parameters")
+    e.add_argument("--input", choices=("frame", "scan"), default="frame",
+                   help="frame: one organized camera frame per scene (default); scan: a merged unorganized "
+                        "world-frame scan per scene (weldseam sim scan)")
+    e.add_argument("--views", type=int, default=5, help="scan: viewpoints per scan (default 5)")
+    e.add_argument("--voxel", type=float, default=0.002, metavar="M",
+                   help="scan: voxel thinning of the merged cloud, m (default 0.002; 0 = none)")
+    e.add_argument("--crop", type=float, default=0.4, metavar="M",
+                   help="scan: crop half-width around the workpiece, m (default 0.4; 0 = none)")
     e.add_argument("--device", default="cpu")
     e.add_argument("--json", metavar="OUT.json", help="write the table as JSON")
     e.set_defaults(func=run_eval)
@@ -40,12 +62,38 @@ def run_extract(args: argparse.Namespace) -> int:
     from weldseam.fileio import write_json_atomic
     from weldseam.seam import SeamExtractor, load_params
 
-    params = load_params(args.params)
-    if args.frame < 0:
-        from weldseam.errors import UsageError
+    from weldseam.errors import UsageError
 
-        raise UsageError("--frame must be >= 0")
-    frame = read_cloud(args.cloud, frame=args.frame)
+    params = load_params(args.params)
+    output_frame = args.output_frame
+    if args.frame in ("world", "camera"):
+        if output_frame not in (None, args.frame):
+            raise UsageError(f"--frame {args.frame} contradicts --output-frame {output_frame}")
+        output_frame, index = args.frame, 0
+    else:
+        try:
+            index = int(args.frame)
+        except ValueError:
+            raise UsageError(f"--frame {args.frame!r} is neither a frame number nor world or camera") from None
+        if index < 0:
+            raise UsageError("--frame must be >= 0")
+    up = None
+    if args.up is not None:
+        try:
+            up = tuple(float(v) for v in args.up.split(","))
+        except ValueError:
+            up = ()
+        if len(up) != 3 or not all(abs(v) < 1e9 for v in up) or sum(v * v for v in up) < 1e-18:
+            raise UsageError(f"--up {args.up!r} must be three numbers X,Y,Z, not all zero")
+    frame = read_cloud(args.cloud, frame=index)
+    if not frame.organized:
+        from weldseam.seam._scan_view import ScanOptions
+
+        frame.meta["scan"] = ScanOptions(view=args.view, up=up, output_frame=output_frame or "world",
+                                         side_views=not args.no_side_views)
+    elif up is not None or args.view != "auto" or output_frame == "camera":
+        raise UsageError("--up, --view and --frame world|camera apply to unorganized clouds; "
+                         f"{args.cloud} is organized (its own camera frame)")
     extractor = SeamExtractor(params, device=args.device)
     if args.warmup:
         extractor(frame)
@@ -85,12 +133,22 @@ def run_eval(args: argparse.Namespace) -> int:
         raise UsageError("--count must be >= 1")
     params = load_params(args.params)
     kw = {"distance": args.distance} if args.distance else {}
+    scan = None
+    if args.input == "scan":
+        if args.views < 1:
+            raise UsageError("--views must be >= 1")
+        if args.voxel < 0 or args.crop < 0:
+            raise UsageError("--voxel and --crop must be >= 0 (0 = none)")
+        scan = {"views": args.views, "voxel": args.voxel or None, "crop": args.crop or None}
+        if args.distance:
+            scan["height"] = args.distance
+        kw = {}
     rows = evaluate(dict.fromkeys(names), args.count, args.seed, args.camera, args.noise, params=params,
-                    device=args.device, progress=stderr_progress, **kw)
+                    device=args.device, progress=stderr_progress, input=args.input, scan=scan, **kw)
     if sys.stderr.isatty():
         sys.stderr.write("\r\033[K")
     print(format_table(rows))
     if args.json:
         write_json_atomic(args.json, {"camera": args.camera, "noise": args.noise, "count": args.count,
-                                      "seed": args.seed, "families": rows})
+                                      "seed": args.seed, "input": args.input, "scan": scan, "families": rows})
     return 0

@@ -34,13 +34,13 @@ class FamilyScore:
     ms: list[float] = field(default_factory=list)
     reasons: list[str] = field(default_factory=list)
 
-    def add(self, result, truth, focal: float) -> None:
+    def add(self, result, truth, focal: float, footprint: float | None = None) -> None:
         self.scenes += 1
         self.ms.append(result.timings_ms.get("total", float("nan")))
         if not result.ok:
             self.failures += 1
             self.reasons.append(result.reason)
-        s = score_seam(result.seam_points, result.path, truth, focal)
+        s = score_seam(result.seam_points, result.path, truth, focal, footprint)
         self.tp += s.tp
         self.fp += s.fp
         self.fn += s.fn
@@ -72,20 +72,30 @@ class FamilyScore:
 
 def evaluate(families: Iterable[str], count: int, seed: int, camera: str, noise: str | None,
              params=None, device: str = "cpu", progress: Callable[[str], None] | None = None,
-             **scene_kw: Any) -> list[dict[str, Any]]:
+             input: str = "frame", scan: dict[str, Any] | None = None, **scene_kw: Any) -> list[dict[str, Any]]:
+    """Score the pipeline per family. ``input``: ``frame`` (one organized camera frame per scene, as
+    :func:`weldseam.sim.render_scene` gives) or ``scan`` (a merged, unorganized world-frame scan per
+    scene, :func:`weldseam.sim.render_scan` with the ``scan`` keywords: views, voxel, crop, ...)."""
+    from weldseam.cloud import Frame
     from weldseam.seam.pipeline import SeamExtractor
-    from weldseam.sim import render_scene
+    from weldseam.sim import render_scan, render_scene
 
     extractor = SeamExtractor(params, device=device)
     rows = []
     for family in families:
         fs = FamilyScore(family)
         for k in range(count):
-            scene = render_scene(family, seed=seed + k, camera=camera, noise=noise, **scene_kw)
-            frame = scene.frame
-            focal = 0.5 * (frame.intrinsics.fx + frame.intrinsics.fy)
-            result = extractor(frame)
-            fs.add(result, scene.truth, focal)
+            if input == "scan":
+                sc = render_scan(family, seed=seed + k, camera=camera, noise=noise, **(scan or {}))
+                result = extractor(Frame(points=sc.points, frame_id="world"))
+                # Scored as a frame is: the tolerance grows with the sensor's pixel at its working height.
+                fs.add(result, sc.truth, 1.0, footprint=sc.truth.pixel_footprint_m)
+            else:
+                scene = render_scene(family, seed=seed + k, camera=camera, noise=noise, **scene_kw)
+                frame = scene.frame
+                focal = 0.5 * (frame.intrinsics.fx + frame.intrinsics.fy)
+                result = extractor(frame)
+                fs.add(result, scene.truth, focal)
             if progress:
                 progress(f"{family} {k + 1}/{count}: {result.status} {result.reason}".rstrip())
         rows.append(fs.row())

@@ -3,7 +3,9 @@
 Definitions (also in the README):
 
 - tolerance of a ground-truth centre-line sample at depth ``z``:
-  ``tol = gap/2 + max(3 mm, 1.5 * z / f)`` (``z / f`` is the pixel footprint);
+  ``tol = gap/2 + max(3 mm, 1.5 * z / f)`` (``z / f`` is the pixel footprint;
+  for a merged scan in a world frame, where ``z`` is no depth, the sensor's
+  footprint at its working height is given instead);
 - a predicted seam point is a true positive (TP) when it lies within the
   tolerance of its nearest ground-truth centre-line sample, else a false
   positive (FP);
@@ -42,7 +44,9 @@ class SeamScore:
         return asdict(self)
 
 
-def sample_tolerance(samples: np.ndarray, gap: float, focal: float) -> np.ndarray:
+def sample_tolerance(samples: np.ndarray, gap: float, focal: float, footprint: float | None = None) -> np.ndarray:
+    if footprint is not None:
+        return np.full(len(samples), gap / 2.0 + max(MIN_TOL, FOOTPRINT_FACTOR * footprint))
     z = np.abs(samples[:, 2])
     return gap / 2.0 + np.maximum(MIN_TOL, FOOTPRINT_FACTOR * z / focal)
 
@@ -77,17 +81,19 @@ def polyline_distance(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
     return out
 
 
-def score_seam(seam_points: np.ndarray, path: np.ndarray, truth, focal: float) -> SeamScore:
+def score_seam(seam_points: np.ndarray, path: np.ndarray, truth, focal: float,
+               footprint: float | None = None) -> SeamScore:
     """Score predicted ``seam_points (P,3)`` and ``path (K,3)`` against ``truth``.
 
     ``truth`` is a :class:`weldseam.sim.GroundTruth` (all seams count); ``focal``
-    is the camera's focal length in pixels (mean of fx, fy).
+    is the camera's focal length in pixels (mean of fx, fy). ``footprint`` (m),
+    when given, replaces ``z / focal`` (clouds in a world frame: merged scans).
     """
     samples, tols, visible = [], [], []
     for s in truth.seams:
         c = np.asarray(s.centerline, dtype=np.float64).reshape(-1, 3)
         samples.append(c)
-        tols.append(sample_tolerance(c, float(s.gap_m), focal))
+        tols.append(sample_tolerance(c, float(s.gap_m), focal, footprint))
         visible.append(np.asarray(s.visible, dtype=bool).reshape(-1))
     samples_all = np.concatenate(samples) if samples else np.zeros((0, 3))
     tol_all = np.concatenate(tols) if tols else np.zeros(0)

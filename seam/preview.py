@@ -32,7 +32,23 @@ def preview_image(frame: Frame, result, scale: int = 0, margin: int = 60) -> np.
     enlarged (``scale`` 0 = to about 600 pixels); without a seam it is the whole view.
     """
     k = frame.intrinsics or CameraIntrinsics.estimate(frame.points)
-    if frame.organized and k is not None:
+    view = getattr(result, "view", None) or {}
+    if not frame.organized and "camera_to_input" in view and "intrinsics" in view:
+        # Drawn as the virtual camera that found the seam saw the cloud (a scan has no sensor of its own).
+        from weldseam.cloud.frame import points_to_depth
+
+        pose = np.asarray(view["camera_to_input"], dtype=np.float64)
+        k = CameraIntrinsics.from_dict(view["intrinsics"])
+        to_cam = (lambda p: (np.asarray(p, np.float64).reshape(-1, 3) - pose[:3, 3]) @ pose[:3, :3])
+        in_camera = view.get("output_frame") == "camera"
+        frame = Frame(points=to_cam(frame.valid_points()).astype(np.float32))
+        depth = points_to_depth(frame.points, k)
+        if not in_camera:
+            import copy
+
+            result = copy.copy(result)
+            result.seam_points, result.path = to_cam(result.seam_points), to_cam(result.path)
+    elif frame.organized and k is not None:
         depth = frame.points[..., 2]
     else:
         from weldseam.cloud.frame import points_to_depth

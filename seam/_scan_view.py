@@ -1,0 +1,653 @@
+"""Beyond the paper: unorganized scans without a sensor origin, re-gridded over their support plane.
+
+A cloud merged from a robot-mounted sensor's views lives in the robot's base
+frame; its origin is the robot base, not a sensor. The view is therefore chosen
+from the cloud itself:
+
+1. **Support plane.** Sequential RANSAC (``weldseam.kernels.fit_plane``) on a
+   uniform subsample finds up to three planes; the support is the largest (with
+   ``up`` given: the largest within 20 deg of it), refit by least squares on its
+   inliers. Its unit normal ``n`` points along ``up``, or else to the side
+   holding more points over the plane's own extent (a table's top hides what is
+   under it; what stands on it is seen). Height ``h(p) = n . p + d``; ``sigma`` = 1.4826 MAD of ``h`` over the
+   plane's inliers (its noise).
+2. **Workpieces.** 1 cm cells on the plane whose points' mean height exceeds
+   2 mm stand on it; cells joined across ``max_gap / 2`` (the halves of one
+   joint stay one candidate) form the candidates, largest first; each gets an oriented rectangle along its
+   principal axes, widened so that the table holds ``TABLE_SHARE`` times the
+   candidate's area (the organized pipeline takes the table as the dominant
+   plane of its image), at least ``MIN_MARGIN_M``.
+3. **Virtual camera.** A pinhole camera ``VIRTUAL_HEIGHT_M`` above the
+   rectangle's centre looks down ``-n`` (x along the candidate's main axis,
+   y = z x x). One pixel is ``sqrt(POINTS_PER_PIXEL / rho)`` at the table,
+   ``rho`` the median projected density of the rectangle's points over 1 cm
+   cells (points per m^2): so every threshold of the organized pipeline that
+   scales with the pixel footprint ``z / f`` scales with the measured point
+   spacing ``1 / sqrt(rho)``, and an average pixel receives three points.
+   ``MAX_PIXELS`` caps the image (the pixel grows instead).
+4. **Z-buffer**: each pixel holds the mean of its points within
+   ``max(3 sigma, 1 px)`` of its nearest one (the first surface, as a camera
+   sees it, with the noise of its few points averaged), then single
+   holes are filled conservatively: an empty pixel whose two opposite
+   neighbours (left-right, up-down or a diagonal) both exist and lie within
+   ``max(3 px, 3 mm)`` of each other in depth gets their midpoint, so that a
+   missing scan line does not split a part; wider holes, and gaps whose sides
+   differ in depth, stay open. Filled pixels own no input point and never
+   become seam points.
+5. The organized pipeline (``SeamExtractor``) runs on each candidate's image;
+   seam points map back to the input points that own their pixels, the path
+   and torch directions go back through the camera pose. The selected
+   workpiece is the one with the longest seam across a gap, else the longest
+   contact line (a seam without a gap counts only on the largest candidate, as
+   in the organized pipeline); every candidate is listed under ``workpieces``.
+6. **Side views.** The chosen candidate (every candidate, when none shows a
+   seam from above) is also seen from ``SIDE_TILT_DEG`` to either side about
+   its main axis, which sees the flanks of a loop seam (cylinders, spheres) a
+   view from above misses. The seam points of every view whose path meets the
+   chosen path (``AGREE_SAMPLES`` samples within ``AGREE_DISTANCE_M``) are
+   merged; the path is the chosen view's (preferring the view from above).
+
+Without a table (a part clamped in a fixture) pass ``up``: if no plane within
+20 deg of it has most points above it, a virtual backdrop plane 5 cm below the
+lowest point fills the empty pixels (it owns no input points), so the part
+stands out of its background as it does off a table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from weldseam.cloud.frame import CameraIntrinsics, Frame
+from weldseam.errors import InputError
+from weldseam.seam.pipeline import SeamResult
+
+VIEWS = ("auto", "support_plane", "sensor", "origin")
+OUTPUT_FRAMES = ("world", "camera")
+VIRTUAL_HEIGHT_M = 0.5       # camera above the support plane (the organized pipeline's table band is 4 mm up to 0.5 m)
+POINTS_PER_PIXEL = 3.0       # mean points per pixel: few empty pixels where the density halves, noise / sqrt(3)
+MAX_PIXELS = 90_000          # the image follows the workpiece; past this the pixel grows
+OBJECT_CELL_M = 0.01         # cells of the candidate map on the plane
+TABLE_SHARE = 5.0            # table area per candidate area inside the crop
+MIN_MARGIN_M = 0.04
+MAX_MARGIN_M = 0.25
+MAX_CANDIDATES = 4          # the workpiece and up to three clutter objects
+SIDE_TILT_DEG = 45.0         # side views of the chosen candidate, turned about its main axis
+AGREE_SAMPLES = 10
+AGREE_DISTANCE_M = 0.005
+MIN_CANDIDATE_POINTS = 100
+OBJECT_MIN_HEIGHT_M = 0.002
+UP_TOLERANCE_DEG = 20.0
+BACKDROP_BELOW_M = 0.05
+RANSAC_SAMPLE = 20_000
+
+
+@dataclass
+class ScanResult(SeamResult):
+    """A :class:`SeamResult` plus how the cloud was viewed (``view``) and every candidate (``workpieces``)."""
+
+    view: dict[str, Any] = field(default_factory=dict)
+    workpieces: list[dict[str, Any]] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        out = super().to_json()
+        out["view"] = self.view
+        if self.workpieces:
+            out["workpieces"] = self.workpieces
+        return out
+
+
+@dataclass(frozen=True)
+class ScanOptions:
+    """How to view an unorganized cloud (``Frame.meta["scan"]`` may hold these as a dict).
+
+    view: ``auto`` (sensor when the PCD has a VIEWPOINT other than identity, else
+    support_plane), ``support_plane``, ``sensor`` (virtual camera at the VIEWPOINT
+    pose) or ``origin`` (virtual camera at the cloud's origin looking along +z).
+    up: unit 3-vector in the input frame, or None (the support plane's normal).
+    output_frame: ``world`` (the input's own frame) or ``camera`` (the virtual camera's).
+    side_views: support_plane view only: also look at the chosen candidate from both sides
+    (``SIDE_TILT_DEG`` about its main axis) and add the seam points those views agree on.
+    """
+
+    view: str = "auto"
+    up: tuple[float, float, float] | None = None
+    output_frame: str = "world"
+    side_views: bool = True
+
+    def __post_init__(self) -> None:
+        if self.view not in VIEWS:
+            raise InputError(f"view {self.view!r} is not one of {', '.join(VIEWS)}")
+        if self.output_frame not in OUTPUT_FRAMES:
+            raise InputError(f"output frame {self.output_frame!r} is not one of {', '.join(OUTPUT_FRAMES)}")
+        if self.up is not None:
+            u = np.asarray(self.up, dtype=np.float64)
+            if u.shape != (3,) or not np.isfinite(u).all() or np.linalg.norm(u) < 1e-9:
+                raise InputError(f"up {self.up} must be a non-zero 3-vector X,Y,Z")
+
+    @classmethod
+    def from_meta(cls, meta: dict) -> "ScanOptions":
+        opts = meta.get("scan")
+        if isinstance(opts, ScanOptions):
+            return opts
+        return cls(**opts) if isinstance(opts, dict) else cls()
+
+
+# --------------------------------------------------------------------------- geometry
+
+def quaternion_pose(viewpoint) -> np.ndarray:
+    """4 x 4 sensor-to-cloud pose of a PCD ``VIEWPOINT tx ty tz qw qx qy qz``."""
+    t = np.asarray(viewpoint[:3], dtype=np.float64)
+    w, x, y, z = np.asarray(viewpoint[3:], dtype=np.float64) / np.linalg.norm(viewpoint[3:])
+    pose = np.eye(4)
+    pose[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                    [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                    [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+    pose[:3, 3] = t
+    return pose
+
+
+def _plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(n, e1)
+
+
+@dataclass(frozen=True)
+class SupportPlane:
+    """``normal`` (3,) unit, towards the workpiece; ``d``: ``h = normal . p + d``; ``sigma`` (m) its noise;
+    ``backdrop``: no plane was found, this one is virtual (below the lowest point along ``up``)."""
+
+    normal: np.ndarray
+    d: float
+    sigma: float
+    backdrop: bool = False
+
+
+def find_support_plane(points: np.ndarray, up: np.ndarray | None, max_height: float,
+                       device: str | None) -> SupportPlane | None:
+    """The plane the workpiece stands on, from an unorganized cloud ``points (N, 3)`` float64."""
+    from weldseam.kernels import RansacParams, fit_plane
+
+    rng = np.random.default_rng(0)
+    sample = points[rng.choice(len(points), size=min(len(points), RANSAC_SAMPLE), replace=False)]
+    remaining = np.ones(len(sample), dtype=bool)
+    planes = []
+    for k in range(3 if up is not None else 1):  # without up the largest plane is the support: one fit
+        if remaining.sum() < 0.05 * len(sample):
+            break
+        fit = fit_plane(sample[remaining], RansacParams(distance_threshold=0.005, max_iterations=500, seed=k),
+                        device=device)
+        if not fit.found or fit.n_inliers < 0.05 * len(sample):
+            break
+        planes.append((fit.n_inliers, np.asarray(fit.model, dtype=np.float64)))
+        remaining[np.flatnonzero(remaining)[fit.inliers]] = False
+    if up is not None:
+        cos_tol = np.cos(np.deg2rad(UP_TOLERANCE_DEG))
+        planes = [(n, p) for n, p in planes if abs(float(p[:3] @ up)) >= cos_tol]
+    chosen = None
+    for _, plane in sorted(planes, key=lambda t: -t[0]):
+        plane = plane / np.linalg.norm(plane[:3])
+        band = 0.005
+        for _ in range(3):  # least squares on the inliers: the RANSAC band, then twice 3 sigma of the residuals
+            h = sample @ plane[:3] + plane[3]
+            near = np.abs(h) < band
+            if near.sum() < 50:
+                break
+            c = sample[near].mean(axis=0)
+            q = sample[near] - c
+            n = np.linalg.eigh(q.T @ q)[1][:, 0]
+            plane = np.r_[n, -n @ c]
+            h = sample @ plane[:3] + plane[3]
+            band = max(3.0 * 1.4826 * float(np.median(np.abs(h[np.abs(h) < band]))), 6e-4)
+        h = sample @ plane[:3] + plane[3]
+        sigma = max(1.4826 * float(np.median(np.abs(h[np.abs(h) < band]))), 2e-4)
+        above, below = _sides(sample, h, plane[:3], max(4 * sigma, 0.003), max_height)
+        if up is not None:
+            if plane[:3] @ up < 0:
+                plane, above, below = -plane, below, above
+            if above < below:  # a plane the part hangs below is no support (e.g. a fixture's top)
+                continue
+        elif below > above:
+            plane = -plane
+        chosen = SupportPlane(plane[:3].copy(), float(plane[3]), sigma)
+        break
+    if chosen is None and up is not None:
+        lowest = float(np.percentile(points @ up, 0.1))
+        chosen = SupportPlane(up.copy(), -(lowest - BACKDROP_BELOW_M), 2e-4, backdrop=True)
+    return chosen
+
+
+def enclosed(cells: np.ndarray) -> np.ndarray:
+    """Cells of a boolean grid with a true cell on all four sides (in their row and their column)."""
+    inside = np.ones(cells.shape, dtype=bool)
+    for axis in (0, 1):
+        inside &= np.maximum.accumulate(cells, axis=axis)
+        inside &= np.flip(np.maximum.accumulate(np.flip(cells, axis=axis), axis=axis), axis=axis)
+    return inside
+
+
+def _sides(sample: np.ndarray, h: np.ndarray, normal: np.ndarray, band: float,
+           max_height: float) -> tuple[int, int]:
+    """Points above and below the plane (``h`` in ``(band, max_height)``) over the plane's own extent.
+
+    Over a table, sensors see what stands on it, and hardly anything under it
+    (the top hides it); a floor or walls seen past its edges lie outside its
+    extent (cells enclosed by its inlier cells on all four sides).
+    """
+    e1, e2 = _plane_basis(normal)
+    ab = np.stack([sample @ e1, sample @ e2], axis=1)
+    cell = np.floor((ab - ab.min(axis=0)) / (2 * OBJECT_CELL_M)).astype(np.int64)
+    shape = tuple(cell.max(axis=0) + 1)
+    flat = cell[:, 0] * shape[1] + cell[:, 1]
+    table = (np.bincount(flat[np.abs(h) < band], minlength=shape[0] * shape[1]) >= 2).reshape(shape)
+    over = enclosed(table).reshape(-1)[flat]
+    above = int((over & (h > band) & (h < max_height)).sum())
+    below = int((over & (h < -band) & (h > -max_height)).sum())
+    return above, below
+
+
+def _label_cells(occ: np.ndarray, device: str | None) -> np.ndarray:
+    """8-connected labels of a small boolean grid (-1 empty), ranked by size (the organized-components kernel)."""
+    from weldseam.kernels import OrganizedComponentParams, organized_components
+
+    flat_cloud = np.zeros(occ.shape + (3,), dtype=np.float32)  # one depth everywhere: the mask alone decides
+    return organized_components(flat_cloud, occ, OrganizedComponentParams(distance_threshold=1.0, connectivity=8),
+                                device=device).labels
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One workpiece candidate: its size in points, its rectangle on the plane (centre, axes, half sizes)."""
+
+    members: int             # points over its object cells
+    centre: np.ndarray        # (2,) plane coordinates
+    axes: np.ndarray          # (2, 2) rows: main and cross axis in plane coordinates
+    half: np.ndarray          # (2,) half sizes of the crop, m
+
+
+def find_candidates(ab: np.ndarray, h: np.ndarray, max_height: float, max_gap: float,
+                    table_band: float | None = None, device: str | None = None) -> list[Candidate]:
+    """Workpiece candidates from the feet ``ab (N, 2)`` and heights ``h (N,)`` of all points, largest first.
+
+    A 1 cm cell stands on the plane when the mean height of its points exceeds
+    ``OBJECT_MIN_HEIGHT_M`` (tens of points per cell: the mean's noise is a few
+    tenths of a millimetre, so a 4 mm plate stands out where single points,
+    with 1-2 mm of noise each, would not). Cells joined across ``max_gap / 2``
+    make one candidate, so both halves of a joint stay together. With
+    ``table_band`` (m: points within it of the plane are table), a cell counts
+    only when table cells lie on all four sides of it.
+    """
+    near = (h > -BACKDROP_BELOW_M) & (h < max_height)
+    q, hq = ab[near], h[near]
+    if len(q) < MIN_CANDIDATE_POINTS:
+        return []
+    lo = q.min(axis=0)
+    join = int(np.ceil(0.5 * max_gap / OBJECT_CELL_M))
+    cell = np.floor((q - lo) / OBJECT_CELL_M).astype(np.int64) + join
+    shape = tuple(cell.max(axis=0) + 1 + join)
+    flat = cell[:, 0] * shape[1] + cell[:, 1]
+    counts = np.bincount(flat, minlength=shape[0] * shape[1])
+    mean_h = np.bincount(flat, hq, minlength=shape[0] * shape[1]) / np.maximum(counts, 1)
+    occ = ((counts >= 5) & (mean_h > OBJECT_MIN_HEIGHT_M)).reshape(shape)
+    if table_band is not None:
+        # Only what stands ON the table: a cell with table cells on all four sides of it (in its
+        # row and its column), not walls or shelves beyond the table's edge.
+        on_table = np.abs(hq) < table_band
+        table = (np.bincount(flat[on_table], minlength=shape[0] * shape[1]) >= 3).reshape(shape)
+        occ &= enclosed(table)
+    grown = occ.copy()
+    for dx in range(-join, join + 1):
+        for dy in range(-join, join + 1):
+            grown |= np.roll(np.roll(occ, dx, axis=0), dy, axis=1)
+    labels = _label_cells(grown, device)
+    out = []
+    cu, cv = np.nonzero(occ)
+    cell_lab = labels[cu, cv]
+    for lab in np.unique(cell_lab[cell_lab >= 0]):
+        sel = cell_lab == lab
+        w = counts.reshape(shape)[cu[sel], cv[sel]].astype(np.float64)
+        if w.sum() < MIN_CANDIDATE_POINTS:
+            continue
+        centres = (np.stack([cu[sel], cv[sel]], axis=1) - join + 0.5) * OBJECT_CELL_M + lo
+        c = (centres * w[:, None]).sum(axis=0) / w.sum()
+        cov = ((centres - c).T * w) @ (centres - c) / w.sum()
+        axes = np.linalg.eigh(cov)[1][:, ::-1].T          # rows: main axis, cross axis
+        local = (centres - c) @ axes.T
+        lo_l, hi_l = local.min(axis=0) - OBJECT_CELL_M / 2, local.max(axis=0) + OBJECT_CELL_M / 2
+        centre = c + ((lo_l + hi_l) / 2) @ axes
+        size = hi_l - lo_l
+        area = float(sel.sum()) * OBJECT_CELL_M ** 2
+        # margin m: (L + 2m)(W + 2m) = (1 + TABLE_SHARE) area
+        s_, p_ = size.sum(), size.prod() - (1 + TABLE_SHARE) * area
+        m = (-s_ + np.sqrt(max(s_ * s_ - 4 * p_, 0.0))) / 4.0
+        m = float(np.clip(m, MIN_MARGIN_M, MAX_MARGIN_M))
+        out.append(Candidate(int(w.sum()), centre, axes, size / 2 + m))
+    out.sort(key=lambda c: -c.members)
+    return out
+
+
+@dataclass(frozen=True)
+class VirtualView:
+    """A virtual camera: ``camera_to_input`` 4 x 4, intrinsics, the organized cloud and its owners."""
+
+    camera_to_input: np.ndarray
+    intrinsics: CameraIntrinsics
+    grid: np.ndarray          # (H, W, 3) float32, camera frame, NaN empty
+    owner: np.ndarray         # (H * W,) int64 index into the input points, -1 none (empty or filled)
+    filled: int
+    pixel_m: float
+    spacing_m: float
+
+
+def zbuffer(q: np.ndarray, index: np.ndarray, intr: CameraIntrinsics,
+            surface_depth: float) -> tuple[np.ndarray, np.ndarray]:
+    """First surface per pixel of the camera-frame points ``q (M, 3)``: grid (H, W, 3), owner (H*W,) of ``index``.
+
+    A pixel holds the mean of its points within ``surface_depth`` (m) behind its
+    nearest point: the surface a camera would see there, with the noise of
+    several points averaged (a merged scan holds a few per pixel), not the
+    surfaces behind it. Its owner is its nearest point.
+    """
+    ok = q[:, 2] > 1e-3
+    q, index = q[ok], index[ok]
+    u = np.rint(intr.fx * q[:, 0] / q[:, 2] + intr.cx).astype(np.int64)
+    v = np.rint(intr.fy * q[:, 1] / q[:, 2] + intr.cy).astype(np.int64)
+    inside = (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
+    q, index, pix = q[inside], index[inside], (v * intr.width + u)[inside]
+    # One sort on pixel + depth fraction: depth < 4 m, so z / 8 < 0.5 never crosses into the next pixel.
+    order = np.argsort(pix + np.minimum(q[:, 2], 3.99) / 8.0)
+    pix, index, q = pix[order], index[order], q[order]
+    first = np.r_[True, pix[1:] != pix[:-1]]
+    group = np.cumsum(first) - 1
+    near = q[:, 2] - q[first, 2][group] <= surface_depth
+    n_group = int(group[-1]) + 1 if len(group) else 0
+    count = np.bincount(group[near], minlength=n_group).astype(np.float64)
+    mean = np.stack([np.bincount(group[near], q[near, k], minlength=n_group) for k in range(3)], axis=1)
+    mean /= count[:, None]
+    owner = np.full(intr.width * intr.height, -1, dtype=np.int64)
+    owner[pix[first]] = index[first]
+    grid = np.full((intr.width * intr.height, 3), np.nan, dtype=np.float32)
+    grid[pix[first]] = mean
+    return grid.reshape(intr.height, intr.width, 3), owner
+
+
+def fill_single_holes(grid: np.ndarray, pixel_m: float) -> int:
+    """Fill empty pixels between two opposite valid neighbours of similar depth (in place); count filled."""
+    z = grid[..., 2]
+    empty = ~np.isfinite(z)
+    tol = max(3.0 * pixel_m, 0.003)
+    p = np.pad(grid, ((1, 1), (1, 1), (0, 0)), constant_values=np.nan)
+    h, w = z.shape
+    best_dz = np.full(z.shape, np.inf, dtype=np.float32)
+    fill = np.full(grid.shape, np.nan, dtype=np.float32)
+    for (dv, du) in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        a = p[1 - dv:1 - dv + h, 1 - du:1 - du + w]
+        b = p[1 + dv:1 + dv + h, 1 + du:1 + du + w]
+        with np.errstate(invalid="ignore"):
+            dz = np.abs(a[..., 2] - b[..., 2])
+            take = empty & (dz < tol) & (dz < best_dz)
+        best_dz[take] = dz[take]
+        fill[take] = 0.5 * (a[take] + b[take])
+    done = np.isfinite(best_dz)
+    grid[done] = fill[done]
+    return int(done.sum())
+
+
+@dataclass(frozen=True)
+class Crop:
+    """The input points inside a candidate's rectangle (``index``) and the pixel their density asks for."""
+
+    index: np.ndarray
+    pixel_m: float
+    spacing_m: float
+
+
+def crop_points(plane: SupportPlane, cand: Candidate, ab: np.ndarray, h: np.ndarray,
+                max_height: float) -> Crop | None:
+    """Points of the rectangle of ``cand`` (feet ``ab``, heights ``h`` of all input points), and the pixel:
+    ``sqrt(POINTS_PER_PIXEL / rho)``, ``rho`` the median points per m^2 over its 1 cm cells holding points
+    (cells under a quarter of the 90th percentile are holes' and the border's, left out)."""
+    local = (ab - cand.centre) @ cand.axes.T
+    inside = (np.abs(local) <= cand.half).all(axis=1) & (h >= -BACKDROP_BELOW_M) & (h <= max_height)
+    idx = np.flatnonzero(inside)
+    if len(idx) < MIN_CANDIDATE_POINTS:
+        return None
+    cells = np.floor((local[idx] + cand.half) / OBJECT_CELL_M).astype(np.int64)
+    n_cells = np.floor(2 * cand.half / OBJECT_CELL_M).astype(np.int64) + 1
+    per_cell = np.bincount(np.clip(cells[:, 0], 0, n_cells[0] - 1) * n_cells[1]
+                           + np.clip(cells[:, 1], 0, n_cells[1] - 1))
+    per_cell = per_cell[per_cell > 0]
+    full = per_cell[per_cell >= 0.25 * np.percentile(per_cell, 90)]
+    rho = float(np.median(full)) / OBJECT_CELL_M ** 2
+    return Crop(idx, max(float(np.sqrt(POINTS_PER_PIXEL / rho)), 2e-4), float(1.0 / np.sqrt(rho)))
+
+
+def support_view(points: np.ndarray, plane: SupportPlane, cand: Candidate, crop: Crop, e1: np.ndarray,
+                 e2: np.ndarray, tilt_deg: float = 0.0) -> VirtualView | None:
+    """The virtual camera over ``cand`` and the organized cloud of its ``crop`` of ``points``.
+
+    The camera looks at the rectangle's centre on the plane from ``VIRTUAL_HEIGHT_M``
+    away, down the normal turned by ``tilt_deg`` about the candidate's main axis
+    (0: straight down; x along the main axis, z = -n, y = z x x).
+    """
+    n = plane.normal
+    idx, pixel, spacing = crop.index, crop.pixel_m, crop.spacing_m
+    x_axis = cand.axes[0, 0] * e1 + cand.axes[0, 1] * e2
+    t = np.deg2rad(tilt_deg)
+    z_axis = -n * np.cos(t) + np.cross(x_axis, -n) * np.sin(t)
+    y_axis = np.cross(z_axis, x_axis)
+    foot = cand.centre[0] * e1 + cand.centre[1] * e2 - plane.d * n
+    origin = foot - VIRTUAL_HEIGHT_M * z_axis
+    pose = np.eye(4)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x_axis, y_axis, z_axis, origin
+    q = (points[idx] - origin) @ pose[:3, :3]
+    good = q[:, 2] > 1e-3
+    q, idx = q[good], idx[good]
+    a, b = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
+    (a0, a1), (b0, b1) = (a.min(), a.max()), (b.min(), b.max())
+    f = VIRTUAL_HEIGHT_M / pixel
+    if (a1 - a0) * (b1 - b0) * f * f > MAX_PIXELS:
+        f = float(np.sqrt(MAX_PIXELS / ((a1 - a0) * (b1 - b0))))
+        pixel = VIRTUAL_HEIGHT_M / f
+    w, hgt = int(np.ceil((a1 - a0) * f)) + 3, int(np.ceil((b1 - b0) * f)) + 3
+    intr = CameraIntrinsics(width=w, height=hgt, fx=f, fy=f, cx=float(-a0 * f + 1.0), cy=float(-b0 * f + 1.0))
+    grid, owner = zbuffer(q, idx, intr, max(3.0 * plane.sigma, pixel))
+    filled = fill_single_holes(grid, pixel)
+    if plane.backdrop:  # empty pixels see the virtual plane h = 0 along their rays
+        vv, uu = np.nonzero(~np.isfinite(grid[..., 2]))
+        rays = np.stack([(uu - intr.cx) / f, (vv - intr.cy) / f, np.ones(len(uu))], axis=1)
+        n_cam = pose[:3, :3].T @ n
+        along = rays @ n_cam
+        reach = float(n @ (foot - origin))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = reach / along
+        hit = np.isfinite(s) & (s > 0)
+        grid[vv[hit], uu[hit]] = (rays[hit] * s[hit, None]).astype(np.float32)
+    return VirtualView(pose, intr, grid, owner, filled, float(pixel), float(spacing))
+
+
+# --------------------------------------------------------------------------- the route
+
+def _to_input(pose: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return p @ pose[:3, :3].T + pose[:3, 3] if len(p) else np.zeros((0, 3))
+
+
+def _map_back(result: SeamResult, view: VirtualView, points: np.ndarray, device: str | None) -> SeamResult:
+    """In place, into the input frame: seam points -> the input points owning their pixels (``seam_index``
+    in ``debug``), path and torch directions through the camera pose."""
+    from weldseam.kernels import nearest_neighbor
+
+    if not result.ok:
+        return result
+    flat = view.grid.reshape(-1, 3)
+    pix = np.flatnonzero(np.isfinite(flat[:, 2]))
+    owner = np.zeros(0, dtype=np.int64)
+    if len(result.seam_points):
+        _, i = nearest_neighbor(result.seam_points.astype(np.float32), flat[pix], 1e-4, device=device)
+        owner = np.where(i >= 0, view.owner[pix[np.maximum(i, 0)]], -1)
+    real = owner >= 0
+    result.seam_side = result.seam_side[real]
+    result.seam_points = points[owner[real]].astype(np.float64)
+    result.debug["seam_index"] = owner[real]
+    result.path = _to_input(view.camera_to_input, result.path)
+    if len(result.torch_dir):
+        result.torch_dir = result.torch_dir @ view.camera_to_input[:3, :3].T
+    return result
+
+
+def _to_camera(pose: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return (p - pose[:3, 3]) @ pose[:3, :3] if len(p) else np.zeros((0, 3))
+
+
+def _run(frame_points: np.ndarray, intr: CameraIntrinsics, params, device, meta) -> SeamResult:
+    from weldseam.seam.pipeline import SeamExtractor
+
+    return SeamExtractor(params, device=device)(Frame(points=frame_points, intrinsics=intr, **meta))
+
+
+def _workpiece_summary(result: SeamResult, centre: np.ndarray, n_points: int, half: np.ndarray) -> dict:
+    out: dict[str, Any] = {"status": result.status, "centre": np.round(centre, 5).tolist(),
+                           "extent_m": np.round(2 * half, 4).tolist(), "object_points": int(n_points)}
+    if result.ok:
+        out |= {"length_m": round(result.length_m, 5), "joint": result.joint,
+                "gap_m": None if not np.isfinite(result.gap_m) else round(result.gap_m, 5),
+                "n_seam_points": int(len(result.seam_points)), "path": np.round(result.path, 6).tolist()}
+    else:
+        out["reason"] = result.reason
+    return out
+
+
+def _agrees(path: np.ndarray, reference: np.ndarray, device: str | None) -> bool:
+    """A view's path meets the reference path: at least ``AGREE_SAMPLES`` of its 1 mm samples lie
+    within ``AGREE_DISTANCE_M`` of it (the same joint seen from another side)."""
+    from weldseam.kernels import nearest_neighbor
+
+    if len(path) < AGREE_SAMPLES or len(reference) < 2:
+        return False
+    d, _ = nearest_neighbor(path.astype(np.float32), reference.astype(np.float32), AGREE_DISTANCE_M, device=device)
+    return int(np.isfinite(d).sum()) >= AGREE_SAMPLES
+
+
+def _rank(result: SeamResult) -> tuple[int, float]:
+    # A seam across a gap beats a contact line (the organized pipeline tries contact lines only
+    # when no two parts face each other); then the longer seam.
+    return (int(result.joint == "butt"), result.length_m)
+
+
+def extract_support_plane(points: np.ndarray, options: ScanOptions, params, device: str | None, timer,
+                          meta: dict) -> ScanResult:
+    max_height = params.table.max_object_height
+    up = None if options.up is None else np.asarray(options.up, float) / np.linalg.norm(options.up)
+    plane = find_support_plane(points, up, max_height, device)
+    timer.lap("scan_plane")
+    view_info: dict[str, Any] = {"kind": "support_plane", "output_frame": options.output_frame,
+                                 "up_source": "option" if up is not None else "support_plane"}
+
+    def fail(reason: str) -> ScanResult:
+        return ScanResult("no_seam", reason, timings_ms=timer.total(), view=view_info, **meta)
+
+    if plane is None:
+        return fail("no support plane (table) in the scan; pass --up X,Y,Z if the part is held without one")
+    n = plane.normal
+    view_info |= {"support_plane": np.round(np.r_[n, plane.d], 6).tolist(), "up": np.round(n, 6).tolist(),
+                  "backdrop": plane.backdrop, "plane_sigma_m": round(plane.sigma, 6)}
+    h = points @ n + plane.d
+    e1, e2 = _plane_basis(n)
+    ab = np.stack([points @ e1, points @ e2], axis=1)
+    band = None if plane.backdrop else max(3.0 * plane.sigma, 0.002)
+    cands = find_candidates(ab, h, max_height, params.interface.max_gap, band, device)[:MAX_CANDIDATES]
+    timer.lap("scan_candidates")
+    if not cands:
+        return fail("nothing stands on the support plane")
+
+    crops: dict[int, Crop | None] = {}
+
+    def look(k: int, tilt: float) -> tuple[SeamResult, VirtualView] | None:
+        if k not in crops:
+            crops[k] = crop_points(plane, cands[k], ab, h, max_height)
+        view = None if crops[k] is None else support_view(points, plane, cands[k], crops[k], e1, e2, tilt)
+        timer.lap("organize")
+        if view is None:
+            return None
+        r = _run(view.grid, view.intrinsics, params, device, meta)
+        timer.lap("organized_pipeline")
+        for key, v in r.timings_ms.items():
+            timer.ms[f"organized.{key}"] = timer.ms.get(f"organized.{key}", 0.0) + v
+        _map_back(r, view, points, device)
+        timer.lap("map_back")
+        return r, view
+
+    # Every candidate from straight above; the joint's flanks from both sides of the chosen one
+    # (or, when no candidate shows a seam from above, of every candidate).
+    top = [(k, look(k, 0.0)) for k in range(len(cands))]
+    top = [(k, t) for k, t in top if t is not None]
+    if not top:
+        return fail("nothing stands on the support plane")
+    seen: list[tuple[int, float, SeamResult, VirtualView]] = [(k, 0.0, r, v) for k, (r, v) in top]
+    # As the organized pipeline does within one view, a contact line (no gap) counts only on the
+    # largest object: a crease on clutter is no joint.
+    def usable(t) -> bool:
+        return t[2].ok and (t[0] == 0 or t[2].joint == "butt")
+
+    found = [t for t in seen if usable(t)]
+    side_of = [max(found, key=lambda t: _rank(t[2]))[0]] if found else [k for k, _ in top]
+    if options.side_views and SIDE_TILT_DEG > 0:
+        for k in side_of:
+            for tilt in (SIDE_TILT_DEG, -SIDE_TILT_DEG):
+                t = look(k, tilt)
+                if t is not None:
+                    seen.append((k, tilt, t[0], t[1]))
+    found = [t for t in seen if usable(t)]
+    if found:
+        k_best, tilt_best, best, view = max(found, key=lambda t: (t[1] == 0.0,) + _rank(t[2]))
+        if tilt_best != 0.0 or not any(t[0] == k_best and t[1] == 0.0 and t[2].ok for t in seen):
+            k_best, tilt_best, best, view = max(found, key=lambda t: _rank(t[2]))
+        # Seam points: those of every view of the same candidate whose path meets the chosen one.
+        fused = [t for t in found if t[0] == k_best and (t[2] is best or _agrees(t[2].path, best.path, device))]
+        index = np.concatenate([t[2].debug["seam_index"] for t in fused])
+        side = np.concatenate([t[2].seam_side for t in fused])
+        index, first = np.unique(index, return_index=True)
+        best.seam_points = points[index].astype(np.float64)
+        best.seam_side = side[first]
+        view_info["views_fused"] = [t[1] for t in fused]
+    else:
+        k_best, tilt_best, best, view = seen[0]
+        view_info["views_fused"] = []
+    summaries = []
+    for k, cand in enumerate(cands):
+        tries = [t for t in seen if t[0] == k]
+        if not tries:
+            continue
+        ok = [t for t in tries if usable(t)]
+        rr = best if k == k_best else (max(ok, key=lambda t: _rank(t[2]))[2] if ok else tries[0][2])
+        centre = cand.centre[0] * e1 + cand.centre[1] * e2 - plane.d * n
+        summaries.append((rr, centre, cand))
+    pose = view.camera_to_input
+    if options.output_frame == "camera":
+        best.seam_points = _to_camera(pose, best.seam_points)
+        best.path = _to_camera(pose, best.path)
+        best.torch_dir = best.torch_dir @ pose[:3, :3] if len(best.torch_dir) else best.torch_dir
+    workpieces = []
+    for rr, centre, cand in summaries:
+        if options.output_frame == "camera":
+            centre = _to_camera(pose, centre[None])[0]
+        s = _workpiece_summary(rr, centre, cand.members, cand.half)
+        if options.output_frame == "camera" and rr.ok and rr is not best:
+            s["path"] = np.round(_to_camera(pose, rr.path), 6).tolist()
+        s["selected"] = rr is best
+        workpieces.append(s)
+    view_info |= {"camera_to_input": np.round(pose, 6).tolist(), "tilt_deg": tilt_best,
+                  "intrinsics": view.intrinsics.to_dict(), "pixel_m": round(view.pixel_m, 6),
+                  "point_spacing_m": round(view.spacing_m, 6), "filled_pixels": view.filled,
+                  "candidates": len(cands)}
+    best.debug.pop("seam_index", None)
+    out = ScanResult(best.status, best.reason, seam_points=best.seam_points, seam_side=best.seam_side,
+                     path=best.path, torch_dir=best.torch_dir, length_m=best.length_m, gap_m=best.gap_m,
+                     joint=best.joint, timings_ms=timer.total(), debug=best.debug, view=view_info,
+                     workpieces=workpieces, **meta)
+    # The result is in the scan's own frame (a robot base, a world), not a camera's.
+    out.frame_id = "virtual_camera" if options.output_frame == "camera" else "world"
+    return out
