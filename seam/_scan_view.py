@@ -77,6 +77,7 @@ MAX_CANDIDATES = 4          # the workpiece and up to three clutter objects
 SIDE_TILT_DEG = 45.0         # side views of the chosen candidate, turned about its main axis
 AGREE_SAMPLES = 10
 AGREE_DISTANCE_M = 0.005
+COVERED_M = 0.01             # a side view's seam point this near the chosen path must agree with it
 MIN_CANDIDATE_POINTS = 100
 OBJECT_MIN_HEIGHT_M = 0.002
 UP_TOLERANCE_DEG = 20.0
@@ -447,6 +448,14 @@ def support_view(points: np.ndarray, plane: SupportPlane, cand: Candidate, crop:
     good = q[:, 2] > 1e-3
     q, idx = q[good], idx[good]
     a, b = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
+    # The image spans the points and the rectangle's corners on the plane (where a backdrop has no points).
+    signs = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.float64)
+    corners_ab = cand.centre + (signs * cand.half) @ cand.axes
+    corners = corners_ab[:, :1] * e1 + corners_ab[:, 1:] * e2 - plane.d * n
+    qc = (corners - origin) @ pose[:3, :3]
+    qc = qc[qc[:, 2] > 1e-3]
+    a = np.concatenate([a, qc[:, 0] / qc[:, 2]])
+    b = np.concatenate([b, qc[:, 1] / qc[:, 2]])
     (a0, a1), (b0, b1) = (a.min(), a.max()), (b.min(), b.max())
     f = VIRTUAL_HEIGHT_M / pixel
     if (a1 - a0) * (b1 - b0) * f * f > MAX_PIXELS:
@@ -531,6 +540,37 @@ def _agrees(path: np.ndarray, reference: np.ndarray, device: str | None) -> bool
     return int(np.isfinite(d).sum()) >= AGREE_SAMPLES
 
 
+def _consistent(other: SeamResult, chosen: SeamResult, view: VirtualView, device: str | None) -> np.ndarray:
+    """Mask of ``other``'s seam points (input frame) to keep beside those of ``chosen`` (seen by ``view``).
+
+    Where the chosen path runs (within ``COVERED_M`` + gap / 2 of it), only the
+    points within the seam's reach of it (gap / 2 + max(2 mm, 1 px)); beyond it,
+    only points the chosen view could not see (hidden behind the surface it saw,
+    or outside its image): the flanks of a loop seam, not a false rim on a
+    surface the chosen view saw whole and found no seam on.
+    """
+    from weldseam.kernels import nearest_neighbor
+
+    pts = other.seam_points
+    if other is chosen or not len(pts):
+        return np.ones(len(pts), dtype=bool)
+    half_gap = 0.5 * (chosen.gap_m if np.isfinite(chosen.gap_m) else 0.0)
+    d, _ = nearest_neighbor(pts.astype(np.float32), chosen.path.astype(np.float32), COVERED_M + half_gap,
+                            device=device)
+    near = d <= half_gap + max(0.002, view.pixel_m)
+    q = _to_camera(view.camera_to_input, pts)
+    k = view.intrinsics
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.rint(k.fx * q[:, 0] / q[:, 2] + k.cx)
+        v = np.rint(k.fy * q[:, 1] / q[:, 2] + k.cy)
+    inside = (q[:, 2] > 0) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
+    seen_z = np.full(len(pts), np.nan)
+    seen_z[inside] = view.grid[v[inside].astype(int), u[inside].astype(int), 2]
+    with np.errstate(invalid="ignore"):
+        hidden = ~inside | (seen_z < q[:, 2] - max(0.003, 2.0 * view.pixel_m))
+    return near | (~np.isfinite(d) & hidden)
+
+
 def _rank(result: SeamResult) -> tuple[int, float]:
     # A seam across a gap beats a contact line (the organized pipeline tries contact lines only
     # when no two parts face each other); then the longer seam.
@@ -607,8 +647,9 @@ def extract_support_plane(points: np.ndarray, options: ScanOptions, params, devi
             k_best, tilt_best, best, view = max(found, key=lambda t: _rank(t[2]))
         # Seam points: those of every view of the same candidate whose path meets the chosen one.
         fused = [t for t in found if t[0] == k_best and (t[2] is best or _agrees(t[2].path, best.path, device))]
-        index = np.concatenate([t[2].debug["seam_index"] for t in fused])
-        side = np.concatenate([t[2].seam_side for t in fused])
+        keep = [_consistent(t[2], best, view, device) for t in fused]
+        index = np.concatenate([t[2].debug["seam_index"][m] for t, m in zip(fused, keep)])
+        side = np.concatenate([t[2].seam_side[m] for t, m in zip(fused, keep)])
         index, first = np.unique(index, return_index=True)
         best.seam_points = points[index].astype(np.float64)
         best.seam_side = side[first]
