@@ -150,6 +150,15 @@ def quaternion_pose(viewpoint) -> np.ndarray:
     return pose
 
 
+def _mul(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """``points (N, k) @ matrix (k, m)`` as k broadcast multiply-adds: for the thin matrices here this
+    beats BLAS, whose threads only contend on a busy machine."""
+    out = points[:, :1] * matrix[0]
+    for j in range(1, matrix.shape[0]):
+        out += points[:, j:j + 1] * matrix[j]
+    return out
+
+
 def _plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
@@ -193,7 +202,7 @@ def find_support_plane(points: np.ndarray, up: np.ndarray | None, max_height: fl
         plane = plane / np.linalg.norm(plane[:3])
         band = 0.005
         for _ in range(3):  # least squares on the inliers: the RANSAC band, then twice 3 sigma of the residuals
-            h = sample @ plane[:3] + plane[3]
+            h = _mul(sample, plane[:3, None])[:, 0] + plane[3]
             near = np.abs(h) < band
             if near.sum() < 50:
                 break
@@ -201,9 +210,9 @@ def find_support_plane(points: np.ndarray, up: np.ndarray | None, max_height: fl
             q = sample[near] - c
             n = np.linalg.eigh(q.T @ q)[1][:, 0]
             plane = np.r_[n, -n @ c]
-            h = sample @ plane[:3] + plane[3]
+            h = _mul(sample, plane[:3, None])[:, 0] + plane[3]
             band = max(3.0 * 1.4826 * float(np.median(np.abs(h[np.abs(h) < band]))), 6e-4)
-        h = sample @ plane[:3] + plane[3]
+        h = _mul(sample, plane[:3, None])[:, 0] + plane[3]
         sigma = max(1.4826 * float(np.median(np.abs(h[np.abs(h) < band]))), 2e-4)
         above, below = _sides(sample, h, plane[:3], max(4 * sigma, 0.003), max_height)
         if up is not None:
@@ -239,7 +248,7 @@ def _sides(sample: np.ndarray, h: np.ndarray, normal: np.ndarray, band: float,
     extent (cells enclosed by its inlier cells on all four sides).
     """
     e1, e2 = _plane_basis(normal)
-    ab = np.stack([sample @ e1, sample @ e2], axis=1)
+    ab = _mul(sample, np.stack([e1, e2], axis=1))
     cell = np.floor((ab - ab.min(axis=0)) / (2 * OBJECT_CELL_M)).astype(np.int64)
     shape = tuple(cell.max(axis=0) + 1)
     flat = cell[:, 0] * shape[1] + cell[:, 1]
@@ -352,27 +361,27 @@ def zbuffer(q: np.ndarray, index: np.ndarray, intr: CameraIntrinsics,
     several points averaged (a merged scan holds a few per pixel), not the
     surfaces behind it. Its owner is its nearest point.
     """
-    ok = q[:, 2] > 1e-3
-    q, index = q[ok], index[ok]
-    u = np.rint(intr.fx * q[:, 0] / q[:, 2] + intr.cx).astype(np.int64)
-    v = np.rint(intr.fy * q[:, 1] / q[:, 2] + intr.cy).astype(np.int64)
-    inside = (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
-    q, index, pix = q[inside], index[inside], (v * intr.width + u)[inside]
-    # One sort on pixel + depth fraction: depth < 4 m, so z / 8 < 0.5 never crosses into the next pixel.
-    order = np.argsort(pix + np.minimum(q[:, 2], 3.99) / 8.0)
-    pix, index, q = pix[order], index[order], q[order]
-    first = np.r_[True, pix[1:] != pix[:-1]]
-    group = np.cumsum(first) - 1
-    near = q[:, 2] - q[first, 2][group] <= surface_depth
-    n_group = int(group[-1]) + 1 if len(group) else 0
-    count = np.bincount(group[near], minlength=n_group).astype(np.float64)
-    mean = np.stack([np.bincount(group[near], q[near, k], minlength=n_group) for k in range(3)], axis=1)
-    mean /= count[:, None]
-    owner = np.full(intr.width * intr.height, -1, dtype=np.int64)
-    owner[pix[first]] = index[first]
-    grid = np.full((intr.width * intr.height, 3), np.nan, dtype=np.float32)
-    grid[pix[first]] = mean
-    return grid.reshape(intr.height, intr.width, 3), owner
+    k = intr
+    u = np.rint(q[:, 0] * (k.fx / q[:, 2]) + k.cx)
+    v = np.rint(q[:, 1] * (k.fy / q[:, 2]) + k.cy)
+    inside = (q[:, 2] > 1e-3) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
+    q, index = q[inside], index[inside]
+    pix = v[inside].astype(np.int64) * k.width + u[inside].astype(np.int64)
+    n_pix = k.width * k.height
+    # No sort: the nearest depth per pixel, then the points within surface_depth of it.
+    z = q[:, 2]
+    z_near = np.full(n_pix, np.inf, dtype=z.dtype)
+    np.minimum.at(z_near, pix, z)
+    near = z - z_near[pix] <= surface_depth
+    count = np.bincount(pix[near], minlength=n_pix)
+    hit = count > 0
+    grid = np.full((n_pix, 3), np.nan, dtype=np.float32)
+    for axis in range(3):
+        grid[hit, axis] = np.bincount(pix[near], q[near, axis], minlength=n_pix)[hit] / count[hit]
+    owner = np.full(n_pix, -1, dtype=np.int64)
+    nearest = z == z_near[pix]
+    owner[pix[nearest]] = index[nearest]
+    return grid.reshape(k.height, k.width, 3), owner
 
 
 def fill_single_holes(grid: np.ndarray, pixel_m: float) -> int:
@@ -411,7 +420,7 @@ def crop_points(plane: SupportPlane, cand: Candidate, ab: np.ndarray, h: np.ndar
     """Points of the rectangle of ``cand`` (feet ``ab``, heights ``h`` of all input points), and the pixel:
     ``sqrt(POINTS_PER_PIXEL / rho)``, ``rho`` the median points per m^2 over its 1 cm cells holding points
     (cells under a quarter of the 90th percentile are holes' and the border's, left out)."""
-    local = (ab - cand.centre) @ cand.axes.T
+    local = _mul(ab - cand.centre, cand.axes.T)
     inside = (np.abs(local) <= cand.half).all(axis=1) & (h >= -BACKDROP_BELOW_M) & (h <= max_height)
     idx = np.flatnonzero(inside)
     if len(idx) < MIN_CANDIDATE_POINTS:
@@ -444,7 +453,7 @@ def support_view(points: np.ndarray, plane: SupportPlane, cand: Candidate, crop:
     origin = foot - VIRTUAL_HEIGHT_M * z_axis
     pose = np.eye(4)
     pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x_axis, y_axis, z_axis, origin
-    q = (points[idx] - origin) @ pose[:3, :3]
+    q = _mul((points[idx] - origin).astype(np.float32), pose[:3, :3].astype(np.float32))
     good = q[:, 2] > 1e-3
     q, idx = q[good], idx[good]
     a, b = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
@@ -594,9 +603,9 @@ def extract_support_plane(points: np.ndarray, options: ScanOptions, params, devi
     n = plane.normal
     view_info |= {"support_plane": np.round(np.r_[n, plane.d], 6).tolist(), "up": np.round(n, 6).tolist(),
                   "backdrop": plane.backdrop, "plane_sigma_m": round(plane.sigma, 6)}
-    h = points @ n + plane.d
     e1, e2 = _plane_basis(n)
-    ab = np.stack([points @ e1, points @ e2], axis=1)
+    hab = _mul(points, np.stack([n, e1, e2], axis=1))
+    h, ab = hab[:, 0] + plane.d, hab[:, 1:]
     band = None if plane.backdrop else max(3.0 * plane.sigma, 0.002)
     cands = find_candidates(ab, h, max_height, params.interface.max_gap, band, device)[:MAX_CANDIDATES]
     timer.lap("scan_candidates")
