@@ -25,6 +25,8 @@ def describe_cloud(path: str | os.PathLike) -> dict[str, Any]:
     b = frame.bounds()
     info["bounds_min"] = None if b is None else [round(float(v), 4) for v in b[0]]
     info["bounds_max"] = None if b is None else [round(float(v), 4) for v in b[1]]
+    if "viewpoint" in frame.meta:
+        info["viewpoint"] = [round(float(v), 6) for v in frame.meta["viewpoint"]]
     if frame.intrinsics is not None:
         info["intrinsics"] = {k: (round(v, 3) if isinstance(v, float) else v)
                               for k, v in frame.intrinsics.to_dict().items()}
@@ -42,6 +44,15 @@ def format_info(info: dict[str, Any]) -> str:
     if info["bounds_min"] is not None:
         lo, hi = info["bounds_min"], info["bounds_max"]
         lines.append("  bounds (m)    " + "  ".join(f"{a} {l:+.3f}..{h:+.3f}" for a, l, h in zip("xyz", lo, hi)))
+    if "viewpoint" in info:
+        from weldseam.cloud.pcd import viewpoint_is_identity
+
+        vp = info["viewpoint"]
+        hint = ""
+        if not info["organized"]:
+            hint = (" (no sensor pose: extract views it over its support plane)" if viewpoint_is_identity(vp)
+                    else " (the sensor's pose: extract views it from there)")
+        lines.append(f"  viewpoint     {' '.join(f'{v:g}' for v in vp)}{hint}")
     if "intrinsics" in info:
         k = info["intrinsics"]
         lines.append(f"  intrinsics    fx {k['fx']} fy {k['fy']} cx {k['cx']} cy {k['cy']}"
