@@ -262,3 +262,19 @@ def test_eval_and_bench_run_on_scans(tmp_path, capsys):
     assert main(["bench", "--stage", "extract", "--cloud", str(cloud), "--repeat", "1", "--json", str(bench)]) == 0
     (entry,) = json.loads(bench.read_text())
     assert entry["stage"] == "extract" and entry["n_points"] > 10_000 and entry["ms_median"] > 0
+
+
+def test_clouds_without_a_workpiece_are_no_seam_with_a_reason():
+    from weldseam.cloud import Frame
+    from weldseam.seam import SeamExtractor
+
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(-0.3, 0.3, (20_000, 2))
+    table_only = np.c_[xy, rng.normal(0, 0.001, len(xy))]
+    fog = rng.uniform(-0.5, 0.5, (20_000, 3))
+    few = rng.uniform(-0.1, 0.1, (50, 3))
+    extractor = SeamExtractor(device="cpu")
+    for name, pts in (("table only", table_only), ("fog", fog), ("fifty points", few)):
+        r = extractor(Frame(points=pts.astype(np.float32)))
+        assert r.status == "no_seam" and r.reason, name
+        assert r.to_json()["view"]["kind"] == "support_plane", name
