@@ -24,6 +24,10 @@ from the cloud itself:
    cells (points per m^2): so every threshold of the organized pipeline that
    scales with the pixel footprint ``z / f`` scales with the measured point
    spacing ``1 / sqrt(rho)``, and an average pixel receives three points.
+   Where scan lines lie farther apart than the points along them, that pixel
+   would leave stripes of empty pixels 2-4 px wide: the pixel grows by 25 %
+   steps while that shrinks such holes, until they are under 2 % of the
+   occupied pixels.
    ``MAX_PIXELS`` caps the image (the pixel grows instead).
 4. **Z-buffer**: each pixel holds the mean of its points within
    ``max(3 sigma, 1 px)`` of its nearest one (the first surface, as a camera
@@ -68,6 +72,9 @@ VIEWS = ("auto", "support_plane", "sensor", "origin")
 OUTPUT_FRAMES = ("world", "camera")
 VIRTUAL_HEIGHT_M = 0.5       # camera above the support plane (the organized pipeline's table band is 4 mm up to 0.5 m)
 POINTS_PER_PIXEL = 3.0       # mean points per pixel: few empty pixels where the density halves, noise / sqrt(3)
+PIXEL_STEPS = 5              # growth steps of the pixel against scan-line stripes
+PIXEL_GROWTH = 1.25
+MAX_STRIPE_HOLES = 0.02      # of the occupied pixels
 MAX_PIXELS = 90_000          # the image follows the workpiece; past this the pixel grows
 OBJECT_CELL_M = 0.01         # cells of the candidate map on the plane
 TABLE_SHARE = 5.0            # table area per candidate area inside the crop
@@ -432,7 +439,46 @@ def crop_points(plane: SupportPlane, cand: Candidate, ab: np.ndarray, h: np.ndar
     per_cell = per_cell[per_cell > 0]
     full = per_cell[per_cell >= 0.25 * np.percentile(per_cell, 90)]
     rho = float(np.median(full)) / OBJECT_CELL_M ** 2
-    return Crop(idx, max(float(np.sqrt(POINTS_PER_PIXEL / rho)), 2e-4), float(1.0 / np.sqrt(rho)))
+    pixel = stripe_free_pixel(local[idx] + cand.half, max(float(np.sqrt(POINTS_PER_PIXEL / rho)), 2e-4))
+    return Crop(idx, pixel, float(1.0 / np.sqrt(rho)))
+
+
+def stripe_holes(occupied: np.ndarray) -> int:
+    """Empty pixels of an occupancy grid that one fill step leaves, with data on both sides in a row,
+    a column or a diagonal at most 4 px apart: the holes of scan-line stripes 2-4 px wide."""
+    h, w = occupied.shape
+    p = np.pad(occupied, 3)
+    holes = np.zeros(occupied.shape, dtype=bool)
+    single = np.zeros(occupied.shape, dtype=bool)
+    for dv, du in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        def at(k: int) -> np.ndarray:
+            return p[3 + k * dv:3 + k * dv + h, 3 + k * du:3 + k * du + w]
+        single |= at(-1) & at(1)
+        holes |= (at(-1) | at(-2)) & (at(1) | at(2)) | (at(-1) | at(-2) | at(-3)) & at(2) | at(-2) & at(3)
+    return int((~occupied & ~single & holes).sum())
+
+
+def stripe_free_pixel(local: np.ndarray, pixel: float) -> float:
+    """The pixel (m), grown by ``PIXEL_GROWTH`` (at most ``PIXEL_STEPS`` times) while the points ``local``
+    (N, 2), binned at it, leave more than ``MAX_STRIPE_HOLES`` of their occupied pixels' count in stripe
+    holes a single fill does not close: a scan whose lines lie farther apart than its points along them
+    gets pixels as wide as its line spacing, so a part is not cut into strips. Growth stops (keeping
+    the best pixel so far) when it does not shrink that share: the holes are then a joint's gap or an
+    outline, which a coarser pixel would only narrow, not stripes."""
+    best, best_share = pixel, np.inf
+    for _ in range(PIXEL_STEPS + 1):
+        cells = np.floor(local / pixel).astype(np.int64)
+        shape = tuple(cells.max(axis=0) + 1)
+        occupied = np.zeros(shape, dtype=bool)
+        occupied[cells[:, 0], cells[:, 1]] = True
+        share = stripe_holes(occupied) / max(int(occupied.sum()), 1)
+        if share >= best_share:  # growing does not close them: a gap or an outline, not stripes
+            break
+        best, best_share = pixel, share
+        if share <= MAX_STRIPE_HOLES:
+            break
+        pixel *= PIXEL_GROWTH
+    return best
 
 
 def support_view(points: np.ndarray, plane: SupportPlane, cand: Candidate, crop: Crop, e1: np.ndarray,

@@ -278,3 +278,23 @@ def test_clouds_without_a_workpiece_are_no_seam_with_a_reason():
         r = extractor(Frame(points=pts.astype(np.float32)))
         assert r.status == "no_seam" and r.reason, name
         assert r.to_json()["view"]["kind"] == "support_plane", name
+
+
+def test_scan_line_stripes_do_not_cut_the_part_into_strips(tmp_path):
+    """A line scanner's cloud: dense along its lines, 12 mm between them (every point within 6 mm of a
+    line moved onto it). A pixel at the point density would leave empty stripes between the lines."""
+    from weldseam.sim import render_scan
+
+    scan = render_scan("plates_straight", seed=21, views=5, crop=0.3, clutter=0)
+    period, band = 0.012, 0.006
+    direction = np.array([np.cos(0.7), np.sin(0.7)])
+    offset = (scan.points[:, :2] @ direction) % period
+    keep = offset < band
+    lines = scan.points[keep].astype(np.float64)
+    lines[:, :2] -= np.outer(offset[keep], direction)
+    cloud = tmp_path / "lines.pcd"
+    write_pcd_with_extras(cloud, lines.astype(np.float32), "binary")
+    r = extract(cloud, tmp_path)
+    assert r["status"] == "ok", r.get("reason")
+    assert r["view"]["pixel_m"] > 0.5 * period   # the pixel grew towards the line spacing
+    assert_seam_matches(np.asarray(r["path"]), scan.truth)
