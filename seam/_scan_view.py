@@ -4,19 +4,21 @@ A cloud merged from a robot-mounted sensor's views lives in the robot's base
 frame; its origin is the robot base, not a sensor. The view is therefore chosen
 from the cloud itself:
 
-1. **Support plane.** Sequential RANSAC (``weldseam.kernels.fit_plane``) on a
-   uniform subsample finds up to three planes; the support is the largest (with
-   ``up`` given: the largest within 20 deg of it), refit by least squares on its
-   inliers. Its unit normal ``n`` points along ``up``, or else to the side
-   holding more points over the plane's own extent (a table's top hides what is
-   under it; what stands on it is seen). Height ``h(p) = n . p + d``; ``sigma`` = 1.4826 MAD of ``h`` over the
-   plane's inliers (its noise).
+1. **Support plane.** RANSAC (``weldseam.kernels.fit_plane``, 5 mm) on a
+   uniform subsample of ``RANSAC_SAMPLE`` points gives the largest plane (with
+   ``up`` given: sequential RANSAC, the largest of up to three planes within
+   ``UP_TOLERANCE_DEG`` of it), refit by least squares on its inliers (the
+   RANSAC band, then twice 3 sigma). Its unit normal ``n`` points along
+   ``up``, or else to the side holding more points over the plane's own extent
+   (a table's top hides what is under it; what stands on it is seen). Height
+   ``h(p) = n . p + d``; ``sigma`` = 1.4826 MAD of ``h`` over the inliers.
 2. **Workpieces.** 1 cm cells on the plane whose points' mean height exceeds
-   2 mm stand on it; cells joined across ``max_gap / 2`` (the halves of one
-   joint stay one candidate) form the candidates, largest first; each gets an oriented rectangle along its
-   principal axes, widened so that the table holds ``TABLE_SHARE`` times the
-   candidate's area (the organized pipeline takes the table as the dominant
-   plane of its image), at least ``MIN_MARGIN_M``.
+   2 mm, with table cells on all four sides, stand on it; cells joined across
+   ``max_gap / 2`` (the halves of one joint stay one candidate) form the
+   candidates, largest first (at most ``MAX_CANDIDATES``). Each gets a
+   rectangle along its principal axes, widened so that the table holds
+   ``TABLE_SHARE`` times the candidate's area (the organized pipeline takes the
+   table as the dominant plane of its image), by at least ``MIN_MARGIN_M``.
 3. **Virtual camera.** A pinhole camera ``VIRTUAL_HEIGHT_M`` above the
    rectangle's centre looks down ``-n`` (x along the candidate's main axis,
    y = z x x). One pixel is ``sqrt(POINTS_PER_PIXEL / rho)`` at the table,
@@ -49,7 +51,9 @@ from the cloud itself:
    its main axis, which sees the flanks of a loop seam (cylinders, spheres) a
    view from above misses. The seam points of every view whose path meets the
    chosen path (``AGREE_SAMPLES`` samples within ``AGREE_DISTANCE_M``) are
-   merged; the path is the chosen view's (preferring the view from above).
+   merged: near the chosen path only where they agree with it, beyond it only
+   where the chosen view could not see (the flanks); the path is the chosen
+   view's (preferring the view from above).
 
 Without a table (a part clamped in a fixture) pass ``up``: if no plane within
 20 deg of it has most points above it, a virtual backdrop plane 5 cm below the
@@ -80,7 +84,7 @@ OBJECT_CELL_M = 0.01         # cells of the candidate map on the plane
 TABLE_SHARE = 5.0            # table area per candidate area inside the crop
 MIN_MARGIN_M = 0.04
 MAX_MARGIN_M = 0.25
-MAX_CANDIDATES = 4          # the workpiece and up to three clutter objects
+MAX_CANDIDATES = 4           # the workpiece and up to three clutter objects
 SIDE_TILT_DEG = 45.0         # side views of the chosen candidate, turned about its main axis
 AGREE_SAMPLES = 10
 AGREE_DISTANCE_M = 0.005
