@@ -93,6 +93,8 @@ MIN_CANDIDATE_POINTS = 100
 OBJECT_MIN_HEIGHT_M = 0.002
 UP_TOLERANCE_DEG = 20.0
 BACKDROP_BELOW_M = 0.05
+SURFACE_SIGMAS = 3.0          # a pixel averages its points within this many plane-noise sigmas behind its nearest,
+SURFACE_PIXELS = 1.0          # and at least this many pixels
 RANSAC_SAMPLE = 20_000
 
 
@@ -522,7 +524,7 @@ def support_view(points: np.ndarray, plane: SupportPlane, cand: Candidate, crop:
         pixel = VIRTUAL_HEIGHT_M / f
     w, hgt = int(np.ceil((a1 - a0) * f)) + 3, int(np.ceil((b1 - b0) * f)) + 3
     intr = CameraIntrinsics(width=w, height=hgt, fx=f, fy=f, cx=float(-a0 * f + 1.0), cy=float(-b0 * f + 1.0))
-    grid, owner = zbuffer(q, idx, intr, max(3.0 * plane.sigma, pixel))
+    grid, owner = zbuffer(q, idx, intr, max(SURFACE_SIGMAS * plane.sigma, SURFACE_PIXELS * pixel))
     filled = fill_single_holes(grid, pixel)
     if plane.backdrop:  # empty pixels see the virtual plane h = 0 along their rays
         vv, uu = np.nonzero(~np.isfinite(grid[..., 2]))
