@@ -33,6 +33,7 @@ from weldseam.robot.controller import (
 )
 from weldseam.robot.kinematics import Arm, IKFailure
 from weldseam.robot.motion import CartesianPlanner, PlannerLimits
+from weldseam.robot.workspace import DEFAULT_WORKSPACE, Workspace
 
 __all__ = ["SimArm", "SimController"]
 
@@ -41,12 +42,17 @@ _BRANCH_JUMP = 0.35        # rad: a joint change this large between checks means
 
 
 class SimArm:
-    """The simulated controller core (not thread safe; :class:`SimController` locks it)."""
+    """The simulated controller core (not thread safe; :class:`SimController` locks it).
+
+    workspace: the controller's own box and tip speed limit, checked on every move
+    (a :class:`Workspace`, or None for the arm's whole reach, as kinematics tests need).
+    """
 
     def __init__(self, arm: Arm | None = None, rate_hz: float = 250.0, buffer_depth: int = 16,
                  limits: PlannerLimits = PlannerLimits(), repeatability_m: float = 0.0, seed: int = 0,
-                 joints=None):
+                 joints=None, workspace: Workspace | None = DEFAULT_WORKSPACE):
         self.arm = arm or Arm()
+        self.workspace = workspace
         self.rate_hz = float(rate_hz)
         self.dt = 1.0 / self.rate_hz
         self.buffer_depth = int(buffer_depth)
@@ -76,6 +82,13 @@ class SimArm:
         if seq <= self.seq_accepted:
             raise ValueError(f"move seq {seq} not after the last accepted one ({self.seq_accepted})")
         p1 = np.asarray(position, dtype=np.float64).reshape(3)
+        if self.workspace is not None:
+            why = self.workspace.outside(p1)
+            if why:
+                raise ReachabilityError(f"{why} (controller limit)")
+            why = self.workspace.too_fast(speed)
+            if why:
+                raise ValueError(f"{why} (controller limit)")
         p0, d0 = self.planner.end_pose()
         d1 = d0 if tool_dir is None else np.asarray(tool_dir, dtype=np.float64) / np.linalg.norm(tool_dir)
         q_end = self._validate_line(p0, d0, p1, d1)

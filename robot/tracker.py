@@ -49,6 +49,7 @@ from weldseam.robot.controller import (
     ReachabilityError,
     Target,
 )
+from weldseam.robot.workspace import DEFAULT_WORKSPACE
 
 __all__ = ["SafetyError", "SeamTracker", "TrackerParams", "resample_path", "seam_shift"]
 
@@ -93,8 +94,8 @@ class TrackerParams:
     smooth: float = 0.004
     seam_timeout: float = 0.5
     controller_timeout: float = 0.5
-    workspace_lo: tuple[float, float, float] = (0.15, -0.45, -0.10)
-    workspace_hi: tuple[float, float, float] = (0.80, 0.45, 0.50)
+    workspace_lo: tuple[float, float, float] = DEFAULT_WORKSPACE.lo
+    workspace_hi: tuple[float, float, float] = DEFAULT_WORKSPACE.hi
     max_speed: float = 0.25
     max_accel: float = 2.0
     tool_dir: tuple[float, float, float] = (0.0, 0.0, -1.0)

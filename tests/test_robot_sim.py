@@ -130,7 +130,8 @@ def test_fast_move_past_the_waist_axis_faults_on_joint_speed():
     arm = Arm()
     start = np.array([0.06, -0.03, -0.02])          # bend point 30 mm beside the waist axis
     end = start + [-0.12, 0.0, 0.0]
-    ctrl = SimController(clock="virtual", joints=arm.inverse(start, DOWN))
+    # next to the waist axis, outside any welding box: the arm's reach, not a workspace, limits it here
+    ctrl = SimController(clock="virtual", joints=arm.inverse(start, DOWN), workspace=None)
     ctrl.connect()
     with pytest.raises(ControllerFault, match="joint 1 speed limit"):
         ctrl.move_to(end, DOWN, 0.4)

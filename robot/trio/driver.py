@@ -17,7 +17,10 @@ only when both agree and the number is exactly ``ACK_SEQ + 1``, loads the move
 
 A monitor thread bumps ``PC_HEARTBEAT`` every ``heartbeat_s``; the program stops
 the arm (fault ``FAULT_WATCHDOG``) when it sees no change for ``watchdog_ms``
-while moving. When a request fails the driver marks the link down (every call
+while moving, and takes no move without a fresh heartbeat. The watchdog cannot be
+switched off: the driver sets it at connect (within the program's range) and reads
+back what the program put in force. Every target is checked against the driver's
+own workspace box and speed limit before it is sent (the program checks its own). When a request fails the driver marks the link down (every call
 raises :class:`ControllerDisconnected`) and reconnects in the background with
 exponential backoff; a watchdog fault stays until ``reset()``, so motion never
 resumes by itself.
@@ -26,7 +29,6 @@ resumes by itself.
 from __future__ import annotations
 
 import logging
-import math
 import threading
 import time
 
@@ -40,6 +42,7 @@ from weldseam.robot.controller import (
     ReachabilityError,
 )
 from weldseam.robot.trio import registers as R
+from weldseam.robot.workspace import DEFAULT_WORKSPACE, Workspace
 
 __all__ = ["TrioModbusController"]
 
@@ -63,6 +66,10 @@ class TrioModbusController(Controller):
         communication watchdog (written to the controller on connect).
     reconnect: reconnect in the background after a link failure;
         backoff: (first, longest) delay between attempts, s.
+    workspace_lo, workspace_hi (m), max_speed (m/s): the box and tip speed every
+        target must respect; a target outside is refused here, before it is sent.
+    probe_s: how long the layout probe keeps reading the magic value (the program
+        rewrites it every scan, so a value a client wrote there is gone by then).
     """
 
     rate_hz = 250.0
@@ -71,7 +78,16 @@ class TrioModbusController(Controller):
     def __init__(self, host: str, port: int = 502, *, vr_base: int = 100, stride: int | str = "auto",
                  word_order: str = "auto", timeout: float = 0.5, ack_timeout: float = 0.25,
                  write_retries: int = 4, heartbeat_s: float = 0.05, watchdog_ms: float = 500.0,
-                 reconnect: bool = True, backoff: tuple[float, float] = (0.05, 2.0), device_id: int = 1):
+                 reconnect: bool = True, backoff: tuple[float, float] = (0.05, 2.0), device_id: int = 1,
+                 workspace_lo=DEFAULT_WORKSPACE.lo, workspace_hi=DEFAULT_WORKSPACE.hi,
+                 max_speed: float = DEFAULT_WORKSPACE.max_speed, probe_s: float = 0.2):
+        if not (R.WATCHDOG_MIN_MS <= float(watchdog_ms) <= R.WATCHDOG_MAX_MS):
+            raise ValueError(f"watchdog_ms must be {R.WATCHDOG_MIN_MS:g}..{R.WATCHDOG_MAX_MS:g} "
+                             f"(the controller's watchdog cannot be switched off), got {watchdog_ms!r}")
+        if not float(heartbeat_s) * 1000.0 < float(watchdog_ms) / 2:
+            raise ValueError(f"heartbeat_s ({heartbeat_s} s) must be under half of watchdog_ms ({watchdog_ms} ms)")
+        self.workspace = Workspace(tuple(workspace_lo), tuple(workspace_hi), float(max_speed))
+        self.probe_s = float(probe_s)
         self.host, self.port = host, int(port)
         self.vr_base = int(vr_base)
         self._stride_opt, self._order_opt = stride, word_order
@@ -165,22 +181,37 @@ class TrioModbusController(Controller):
         ctrl = self._read(R.STOP_REQ, 4)
         self._stop_counter = max(self._stop_counter, ctrl[0])
         self._reset_counter = max(self._reset_counter, ctrl[1])
-        self._heartbeat = ctrl[2]
+        self._heartbeat = (ctrl[2] + 1) % (1 << 24)
         self._write(R.WATCHDOG_MS, [self.watchdog_ms])
+        self._write(R.PC_HEARTBEAT, [self._heartbeat])      # the program takes no move before a heartbeat
+        until = time.monotonic() + self.probe_s
+        while (in_force := self._read(R.WATCHDOG_MS, 1)[0]) != self.watchdog_ms:
+            if time.monotonic() > until:
+                log.warning("controller keeps its watchdog at %.0f ms (asked for %.0f ms)",
+                            in_force, self.watchdog_ms)
+                break
+            time.sleep(1.0 / self.rate_hz)
         self._link_up = True
 
     def _probe_layout(self) -> None:
         strides = [2, 1] if self._stride_opt == "auto" else [int(self._stride_opt)]
         orders = ["little", "big"] if self._order_opt == "auto" else [self._order_opt]
-        for stride in strides:
-            for order in orders:
-                self.map = R.RegisterMap(self.vr_base, stride, order)
-                try:
-                    magic = self._read(R.MAGIC, 1)[0]
-                except _LinkError:
-                    break                                 # this stride's address is not served
-                if magic == R.MAGIC_VALUE:
-                    return
+        until = time.monotonic() + self.probe_s
+        while True:
+            for stride in strides:
+                for order in orders:
+                    self.map = R.RegisterMap(self.vr_base, stride, order)
+                    try:
+                        magic = self._read(R.MAGIC, 1)[0]
+                    except _LinkError:
+                        break                             # this stride's address is not served
+                    if magic == R.MAGIC_VALUE:
+                        return
+            # the program rewrites MAGIC every scan: a stale value (a client's write, a restart
+            # in progress) is gone a few scans later, so look again before giving up
+            if time.monotonic() >= until:
+                break
+            time.sleep(0.02)
         raise _LinkError(f"no weldseam.bas program answers at VR({self.vr_base}) on {self.host}:{self.port} "
                          "(is the program running, ETHERNET float mode set, vr_base right?)")
 
@@ -312,8 +343,12 @@ class TrioModbusController(Controller):
         p = np.asarray(position, dtype=np.float64).reshape(3)
         if not np.all(np.isfinite(p)):
             raise ValueError(f"target position is not finite: {p}")
-        if not (math.isfinite(speed) and speed > 0):
-            raise ValueError(f"speed must be > 0 m/s, got {speed}")
+        why = self.workspace.too_fast(speed)
+        if why:
+            raise ValueError(f"{why}: not sent")
+        why = self.workspace.outside(p)
+        if why:
+            raise ReachabilityError(f"{why}: not sent")
         flags = R.FLAG_BLEND if blend else 0
         d = np.zeros(3)
         if tool_dir is not None:
@@ -355,9 +390,11 @@ class TrioModbusController(Controller):
                     code = int(ack_code)
                     if code == R.ACK_OK:
                         return seq
-                    if code == R.ACK_UNREACHABLE:
-                        raise ReachabilityError(f"controller refused move {seq} to "
-                                                f"{np.round(np.array(block[1:4]) / 1000, 4).tolist()}: unreachable")
+                    where = np.round(np.array(block[1:4]) / 1000, 4).tolist()
+                    if code in (R.ACK_UNREACHABLE, R.ACK_OUTSIDE_BOX):
+                        raise ReachabilityError(f"controller refused move {seq} to {where}: {R.ACK_TEXT[code]}")
+                    if code == R.ACK_NO_HEARTBEAT:
+                        raise ControllerFault(f"controller refused move {seq}: {R.ACK_TEXT[code]}")
                     if code == R.ACK_FAULTED:
                         st = self._read_state()
                         raise ControllerFault(st.fault or R.ACK_TEXT[code])

@@ -53,6 +53,15 @@ MAGIC = 42
 STATUS_FIRST = ACK_SEQ
 STATUS_LEN = MAGIC - ACK_SEQ + 1
 MAP_LEN = MAGIC + 1
+# VR +20..+42 belong to the controller: a client's write there is refused (the simulator) or
+# overwritten on the next scan (weldseam.bas), so no client can fake an ACK or lock out the driver
+CONTROLLER_OWNED = range(STATUS_FIRST, MAP_LEN)
+
+# communication watchdog (ms): on from power-up with the default; a PC may set it within the
+# range, a value outside it (0 included: it cannot be switched off) is ignored
+WATCHDOG_DEFAULT_MS = 500.0
+WATCHDOG_MIN_MS = 20.0
+WATCHDOG_MAX_MS = 5000.0
 
 PROTOCOL_VERSION = 1.0
 MAGIC_VALUE = 7358.25   # exactly representable; lets the driver detect word order and addressing
@@ -61,7 +70,10 @@ MAGIC_VALUE = 7358.25   # exactly representable; lets the driver detect word ord
 ACK_OK = 0
 ACK_UNREACHABLE = 1
 ACK_FAULTED = 2
+ACK_OUTSIDE_BOX = 3      # target outside the controller's own workspace box
+ACK_TOO_FAST = 4         # speed above the controller's own tip speed limit
 ACK_BAD_VALUE = 5
+ACK_NO_HEARTBEAT = 6     # the PC heartbeat did not change within the watchdog time: no motion
 
 # STATUS bits
 ST_MOVING = 1
@@ -86,7 +98,10 @@ FAULT_TEXT = {
 ACK_TEXT = {
     ACK_UNREACHABLE: "target unreachable",
     ACK_FAULTED: "controller faulted or stopped",
+    ACK_OUTSIDE_BOX: "target outside the controller's workspace box",
+    ACK_TOO_FAST: "speed above the controller's tip speed limit",
     ACK_BAD_VALUE: "bad value in the command block",
+    ACK_NO_HEARTBEAT: "no PC heartbeat within the watchdog time",
 }
 
 

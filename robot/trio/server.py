@@ -23,6 +23,7 @@ import numpy as np
 from weldseam.robot.controller import ControllerFault, ReachabilityError
 from weldseam.robot.sim import SimArm
 from weldseam.robot.trio import registers as R
+from weldseam.robot.workspace import DEFAULT_WORKSPACE, Workspace
 
 __all__ = ["TrioProgram", "TrioSimServer"]
 
@@ -33,19 +34,28 @@ class TrioProgram:
     """The BASIC program's logic over a VR bank (``list[float]`` indexed by VR number).
 
     ``scan()`` is one pass of the program's main loop; the caller steps the arm.
+    Like ``weldseam.bas``, the program keeps what it owns (acknowledgements, request
+    counters, the magic value) in its own variables and rewrites those VRs on every
+    scan, so a client that writes them changes nothing; and it holds its own
+    workspace box and speed limit (``workspace``, default the arm's), never the PC's.
     """
 
-    def __init__(self, arm: SimArm, vr: list[float], vr_base: int = 100):
+    def __init__(self, arm: SimArm, vr: list[float], vr_base: int = 100, workspace: Workspace | None = None):
         self.arm = arm
         self.vr = vr
         self.base = vr_base
+        self.workspace = workspace or arm.workspace or DEFAULT_WORKSPACE
         self.executed: list[int] = []        # seqs loaded into the motion buffer, in order
         self.rejected: list[int] = []
-        self._last_pc_heartbeat = None
-        self._last_heartbeat_t = 0.0
-        self._set(R.PROTOCOL, R.PROTOCOL_VERSION)
-        self._set(R.MAGIC, R.MAGIC_VALUE)
-        self._set(R.BUFFER_DEPTH, arm.buffer_depth)
+        self.ack_seq = 0
+        self.ack_code = 0
+        self.loop_count = 0
+        self.stop_ack = self._get(R.STOP_REQ)
+        self.reset_ack = self._get(R.RESET_REQ)
+        self.watchdog_ms = R.WATCHDOG_DEFAULT_MS
+        self._last_pc_heartbeat = self._get(R.PC_HEARTBEAT)
+        self._last_heartbeat_t = -math.inf   # no heartbeat seen yet: no motion until one arrives
+        self._set(R.WATCHDOG_MS, self.watchdog_ms)
         self.publish()
 
     def _get(self, off: int) -> float:
@@ -54,28 +64,33 @@ class TrioProgram:
     def _set(self, off: int, value: float) -> None:
         self.vr[self.base + off] = float(value)
 
+    def heartbeat_fresh(self) -> bool:
+        return (self.arm.t - self._last_heartbeat_t) * 1000.0 <= self.watchdog_ms
+
     def scan(self) -> None:
         arm = self.arm
-        self._set(R.HEARTBEAT, (self._get(R.HEARTBEAT) + 1) % (1 << 24))
+        self.loop_count = (self.loop_count + 1) % (1 << 24)
         # stop and reset requests: counters, acted on once per change
-        if self._get(R.STOP_REQ) != self._get(R.STOP_ACK):
+        if self._get(R.STOP_REQ) != self.stop_ack:
             arm.stop()
-            self._set(R.STOP_ACK, self._get(R.STOP_REQ))
-        if self._get(R.RESET_REQ) != self._get(R.RESET_ACK):
+            self.stop_ack = self._get(R.STOP_REQ)
+        if self._get(R.RESET_REQ) != self.reset_ack:
             arm.reset()
-            self._set(R.RESET_ACK, self._get(R.RESET_REQ))
+            self.reset_ack = self._get(R.RESET_REQ)
+        # the PC may tune the watchdog within its range; 0 (off) or anything outside is ignored
+        wd = self._get(R.WATCHDOG_MS)
+        if math.isfinite(wd) and R.WATCHDOG_MIN_MS <= wd <= R.WATCHDOG_MAX_MS:
+            self.watchdog_ms = wd
         # communication watchdog: the PC bumps PC_HEARTBEAT; no change for WATCHDOG_MS while moving -> stop
         hb = self._get(R.PC_HEARTBEAT)
         if hb != self._last_pc_heartbeat:
             self._last_pc_heartbeat = hb
             self._last_heartbeat_t = arm.t
-        wd = self._get(R.WATCHDOG_MS)
-        if (wd > 0 and arm.planner.moving and arm.fault is None
-                and (arm.t - self._last_heartbeat_t) * 1000.0 > wd):
+        if arm.planner.moving and arm.fault is None and not self.heartbeat_fresh():
             arm.stop(R.FAULT_TEXT[R.FAULT_WATCHDOG], R.FAULT_WATCHDOG)
         # command block
         seq = self._get(R.CMD_SEQ)
-        if seq == self._get(R.CMD_SEQ_CHECK) and seq == self._get(R.ACK_SEQ) + 1:
+        if seq == self._get(R.CMD_SEQ_CHECK) and seq == self.ack_seq + 1:
             if arm.fault is None and arm.planner.buffered >= arm.buffer_depth:
                 pass                       # no room: leave it unacknowledged until a move finishes
             else:
@@ -85,7 +100,7 @@ class TrioProgram:
     def _take(self, seq: int) -> None:
         arm = self.arm
         g = self._get
-        flags = int(g(R.CMD_FLAGS))
+        flags = int(g(R.CMD_FLAGS)) if math.isfinite(g(R.CMD_FLAGS)) else 0
         pos = np.array([g(R.CMD_X), g(R.CMD_Y), g(R.CMD_Z)]) / 1000.0
         direction = np.array([g(R.CMD_DX), g(R.CMD_DY), g(R.CMD_DZ)]) if flags & R.FLAG_TOOL_DIR else None
         speed = g(R.CMD_SPEED) / 1000.0
@@ -93,12 +108,18 @@ class TrioProgram:
         if arm.fault is not None:
             code = R.ACK_FAULTED
         elif (not np.all(np.isfinite(pos)) or not (speed > 0 and math.isfinite(speed))
-              or (direction is not None and not (np.linalg.norm(direction) > 0.5))):
+              or (direction is not None and not (np.all(np.isfinite(direction))
+                                                  and np.linalg.norm(direction) > 0.5))):
             code = R.ACK_BAD_VALUE
+        elif not self.heartbeat_fresh():
+            code = R.ACK_NO_HEARTBEAT
+        elif self.workspace.outside(pos):
+            code = R.ACK_OUTSIDE_BOX
+        elif self.workspace.too_fast(speed):
+            code = R.ACK_TOO_FAST
         else:
             try:
-                arm.submit(seq, pos, direction, min(speed, arm.planner.limits.max_speed),
-                           bool(flags & R.FLAG_BLEND))
+                arm.submit(seq, pos, direction, speed, bool(flags & R.FLAG_BLEND))
             except ReachabilityError:
                 code = R.ACK_UNREACHABLE
             except ControllerFault:
@@ -106,8 +127,8 @@ class TrioProgram:
             except ValueError:
                 code = R.ACK_BAD_VALUE
         (self.executed if code == R.ACK_OK else self.rejected).append(seq)
-        self._set(R.ACK_CODE, code)
-        self._set(R.ACK_SEQ, seq)       # last: the PC reads ACK_SEQ, then ACK_CODE
+        self.ack_code = code
+        self.ack_seq = seq
 
     def publish(self) -> None:
         arm = self.arm
@@ -118,6 +139,16 @@ class TrioProgram:
             status |= R.ST_MOVING
         if arm.fault is not None:
             status |= R.ST_STOPPED if arm.fault_code == R.FAULT_STOP else R.ST_FAULT
+        # everything the controller owns, every scan: a client's write there never sticks
+        self._set(R.ACK_CODE, self.ack_code)
+        self._set(R.ACK_SEQ, self.ack_seq)
+        self._set(R.HEARTBEAT, self.loop_count)
+        self._set(R.STOP_ACK, self.stop_ack)
+        self._set(R.RESET_ACK, self.reset_ack)
+        self._set(R.BUFFER_DEPTH, arm.buffer_depth)
+        self._set(R.PROTOCOL, R.PROTOCOL_VERSION)
+        self._set(R.MAGIC, R.MAGIC_VALUE)
+        self._set(R.WATCHDOG_MS, self.watchdog_ms)   # what is in force, so the PC can read it back
         self._set(R.DONE_SEQ, arm.planner.seq_done)
         self._set(R.BUFFERED, arm.planner.buffered)
         self._set(R.STATUS, status)
@@ -135,18 +166,26 @@ class TrioSimServer:
 
     ``lose_command_writes``: the next N writes that touch the command block are
     answered as successful but not stored (a lost write, for tests).
+    ``clock``: "realtime" (the program scans at the servo rate on its own thread) or
+    "virtual" (nothing moves until :meth:`advance`; the Modbus side is served all the same).
+    A write that touches the registers the controller owns (VR +20..+42) is refused
+    whole with Modbus exception 2 (illegal data address) and counted in ``writes_refused``.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 5020, arm: SimArm | None = None,
-                 regmap: R.RegisterMap = R.RegisterMap(), **sim_options):
+                 regmap: R.RegisterMap = R.RegisterMap(), clock: str = "realtime", **sim_options):
+        if clock not in ("realtime", "virtual"):
+            raise ValueError(f"clock must be realtime or virtual, not {clock!r}")
         self.host, self.port = host, int(port)
         self.regmap = regmap
+        self.clock = clock
         self.arm = arm or SimArm(**sim_options)
         self.vr = [0.0] * (regmap.vr_base + R.MAP_LEN + 8)
         self.program = TrioProgram(self.arm, self.vr, regmap.vr_base)
         self.lock = threading.Lock()
         self.lose_command_writes = 0
         self.writes_lost = 0
+        self.writes_refused = 0
         self.requests = 0
         self._loop: asyncio.AbstractEventLoop | None = None
         self._server = None
@@ -170,6 +209,10 @@ class TrioSimServer:
             self.requests += 1
             if set_values is not None:
                 values = m.decode(list(set_values))
+                owned_lo, owned_hi = m.vr_base + R.CONTROLLER_OWNED.start, m.vr_base + R.CONTROLLER_OWNED.stop
+                if first_vr < owned_hi and first_vr + n_vr > owned_lo:
+                    self.writes_refused += 1
+                    return ExcCodes.ILLEGAL_ADDRESS
                 cmd_lo, cmd_hi = m.vr_base + R.CMD_SEQ, m.vr_base + R.CMD_SEQ_CHECK
                 if first_vr <= cmd_hi and first_vr + len(values) > cmd_lo and self.lose_command_writes > 0:
                     self.lose_command_writes -= 1
@@ -222,10 +265,22 @@ class TrioSimServer:
             elif delay < -0.1:
                 next_t = time.monotonic()
 
+    def advance(self, scans: int = 1) -> None:
+        """Run the program and the arm for ``scans`` servo periods (virtual clock only)."""
+        if self.clock != "virtual":
+            raise RuntimeError("advance() is for the virtual clock; the real-time one runs by itself")
+        with self.lock:
+            for _ in range(int(scans)):
+                self.program.scan()
+                self.arm.step()
+
     # -- lifecycle ---------------------------------------------------------
     def start(self) -> "TrioSimServer":
         self._running = True
-        for target, name in ((self._serve, "trio-sim-modbus"), (self._scan_loop, "trio-sim-program")):
+        loops = [(self._serve, "trio-sim-modbus")]
+        if self.clock == "realtime":
+            loops.append((self._scan_loop, "trio-sim-program"))
+        for target, name in loops:
             t = threading.Thread(target=target, name=name, daemon=True)
             t.start()
             self._threads.append(t)

@@ -19,6 +19,18 @@
 ' Handshake: the PC writes vb+0..vb+9 in one request, the sequence number first
 ' and last. A block is taken only when both numbers agree and the number is
 ' exactly ACK_SEQ + 1, so a repeated or torn write never loads a move twice.
+'
+' Safety, on the controller's side (the PC checks the same, this does not trust it):
+' - every target must lie in the box xmin..xmax, ymin..ymax, zmin..zmax (mm) and
+'   within reach; speed at most vmax mm/s; otherwise the block is refused (ACK_CODE
+'   3 outside the box, 4 too fast, 1 unreachable, 5 bad value). The box lives here,
+'   not in a VR, so no Modbus client can widen it.
+' - the communication watchdog is on from the start (wddef ms); the PC may set
+'   WATCHDOG_MS within wdmin..wdmax, anything else (0 included) is ignored. No
+'   heartbeat change for that long stops the arm (fault 10), and no move is taken
+'   without a fresh heartbeat (ACK_CODE 6).
+' - vb+20..vb+42 are the program's: it keeps them in variables and rewrites them
+'   every scan, so a client writing ACK_SEQ, MAGIC or the acks there changes nothing.
 
 vb = 100                 ' VR base: the driver's vr_base
 depth = 8                ' moves kept in the motion buffer
@@ -26,48 +38,60 @@ ring = 1000              ' TABLE(ring..ring+ringn-1): sequence numbers of loaded
 ringn = 64
 reach = 780              ' mm: no target farther than this from the shoulder
 shz = 300                ' mm: shoulder height above the base
-zmin = -150              ' mm: no target below this
+xmin = 150               ' mm: the workspace box of every target (the PC's default box)
+xmax = 800
+ymin = -450
+ymax = 450
+zmin = -100
+zmax = 500
+vmax = 500               ' mm/s: fastest tip speed taken
+wddef = 500              ' ms: communication watchdog from power-up
+wdmin = 20               ' ms: range the PC may set it to
+wdmax = 5000
 
 ETHERNET(2, -1, 7, 1)    ' Modbus TCP: VR() as 32-bit IEEE floats (not kept over power cycles)
 BASE(0, 1, 2, 3, 4)
 MERGE = ON
 
-VR(vb + 20) = 0          ' ACK_SEQ: a restarted program starts numbering again; the driver resyncs
-VR(vb + 21) = 0
-VR(vb + 22) = 0
-VR(vb + 26) = 0
-VR(vb + 27) = VR(vb + 10)
-VR(vb + 28) = VR(vb + 11)
-VR(vb + 40) = depth
-VR(vb + 41) = 1
+ackseq = 0               ' ACK_SEQ: a restarted program starts numbering again; the driver resyncs
+ackcode = 0
+doneseq = 0
+loops = 0
+stopack = VR(vb + 10)
+resetack = VR(vb + 11)
+wd = wddef
+VR(vb + 13) = wd
 VR(vb + 42) = 7358.25
 
 accepted = 0             ' moves loaded since the last stop (ring index)
 fault = 0                ' 0 none, 1 stop requested, 2 motion error, 10 comms watchdog
 holdnext = 0             ' last loaded move ends at rest: wait for IDLE before the next one
 lasthb = VR(vb + 12)
-TICKS = VR(vb + 13)
+TICKS = -1               ' no heartbeat seen yet: no motion until the PC sends one
 oa = 0                   ' last commanded torch azimuth / tilt, degrees
 ob = 0
 
 main:
-  VR(vb + 26) = (VR(vb + 26) + 1) MOD 16777216
+  loops = (loops + 1) MOD 16777216
 
   ' -- stop request: a counter, acted on once per change
-  IF VR(vb + 10) <> VR(vb + 27) THEN
+  IF VR(vb + 10) <> stopack THEN
     GOSUB halt
     IF fault = 0 THEN fault = 1
-    VR(vb + 27) = VR(vb + 10)
+    stopack = VR(vb + 10)
   ENDIF
 
   ' -- reset request: clear the fault, the arm stays where it stopped
-  IF VR(vb + 11) <> VR(vb + 28) THEN
+  IF VR(vb + 11) <> resetack THEN
     GOSUB halt
     DATUM(0)               ' clears MOTION_ERROR on all axes
     fault = 0
     holdnext = 0
-    VR(vb + 28) = VR(vb + 11)
+    resetack = VR(vb + 11)
   ENDIF
+
+  ' -- the PC may tune the watchdog within wdmin..wdmax; 0 (off) or anything else is ignored
+  IF VR(vb + 13) >= wdmin AND VR(vb + 13) <= wdmax THEN wd = VR(vb + 13)
 
   ' -- the controller's own motion errors (following error, limits, frame range)
   IF MOTION_ERROR <> 0 AND fault = 0 THEN
@@ -78,9 +102,9 @@ main:
   ' -- communication watchdog: TICKS counts down once per servo period (1 ms at SERVO_PERIOD 1000)
   IF VR(vb + 12) <> lasthb THEN
     lasthb = VR(vb + 12)
-    TICKS = VR(vb + 13)
+    TICKS = wd
   ELSE
-    IF VR(vb + 13) > 0 AND TICKS < 0 AND IDLE = FALSE AND fault = 0 THEN
+    IF TICKS < 0 AND IDLE = FALSE AND fault = 0 THEN
       GOSUB halt
       fault = 10
     ENDIF
@@ -88,7 +112,7 @@ main:
 
   ' -- command block
   seq = VR(vb + 0)
-  IF seq = VR(vb + 9) AND seq = VR(vb + 20) + 1 THEN
+  IF seq = VR(vb + 9) AND seq = ackseq + 1 THEN
     IF fault <> 0 THEN
       code = 2
       GOSUB ack
@@ -112,8 +136,14 @@ take:
   r = SQR(x * x + y * y + (z - shz) * (z - shz))
   IF sp <= 0 THEN
     code = 5
-  ELSE
-    IF r > reach OR z < zmin THEN code = 1
+  ELSEIF TICKS < 0 THEN
+    code = 6
+  ELSEIF x < xmin OR x > xmax OR y < ymin OR y > ymax OR z < zmin OR z > zmax THEN
+    code = 3
+  ELSEIF sp > vmax THEN
+    code = 4
+  ELSEIF r > reach THEN
+    code = 1
   ENDIF
   IF code = 0 THEN
     IF (flags AND 2) = 2 THEN
@@ -137,8 +167,10 @@ take:
   RETURN
 
 ack:
-  VR(vb + 21) = code
-  VR(vb + 20) = seq        ' last: the PC polls ACK_SEQ, then reads ACK_CODE
+  ackcode = code
+  ackseq = seq
+  VR(vb + 21) = ackcode
+  VR(vb + 20) = ackseq     ' last: the PC polls ACK_SEQ, then reads ACK_CODE
   RETURN
 
 ' stop with the fast deceleration, forget the moves that did not complete
@@ -156,9 +188,20 @@ outstanding:
   RETURN
 
 publish:
+  ' everything the program owns, every scan: a client's write there never sticks
+  VR(vb + 21) = ackcode
+  VR(vb + 20) = ackseq
+  VR(vb + 26) = loops
+  VR(vb + 27) = stopack
+  VR(vb + 28) = resetack
+  VR(vb + 40) = depth
+  VR(vb + 41) = 1
+  VR(vb + 42) = 7358.25
+  VR(vb + 13) = wd         ' the watchdog in force, so the PC can read it back
   GOSUB outstanding
   ndone = accepted - nout
-  IF ndone > 0 THEN VR(vb + 22) = TABLE(ring + (ndone MOD ringn))
+  IF ndone > 0 THEN doneseq = TABLE(ring + (ndone MOD ringn))
+  VR(vb + 22) = doneseq
   VR(vb + 23) = nout
   st = 8
   IF IDLE = FALSE THEN st = st + 1
