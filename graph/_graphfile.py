@@ -26,7 +26,7 @@ _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]*$")
 _MODES = ("peer", "client", "router")
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream|unixpipe|serial|vsock)/.+")
 
-_GRAPH_KEYS = {"name", "prefix", "stats_period_s", "report"}
+_GRAPH_KEYS = {"name", "prefix", "stats_period_s", "report", "heartbeat_s", "hang_periods"}
 _REPORT_KEYS = {"end_to_end", "seams", "commands", "tracking"}
 _ZENOH_KEYS = {"mode", "connect", "listen", "shm", "shm_pool_mb", "multicast_scouting", "lease_ms",
                "config", "user", "password", "password_file", "dictionary_file", "root_ca", "cert", "key",
@@ -86,6 +86,8 @@ class GraphSpec:
     zenoh: ZenohSettings
     hosts: dict[str, ZenohSettings]
     nodes: dict[str, NodeSpec]
+    heartbeat_s: float = 0.1
+    hang_periods: int = 10
 
     def zenoh_for(self, host: str | None) -> ZenohSettings:
         return self.hosts.get(host, self.zenoh) if host else self.zenoh
@@ -105,6 +107,33 @@ class GraphSpec:
     @property
     def stats_key(self) -> str:
         return f"{self.prefix}/_stats"
+
+    @property
+    def heartbeat_key(self) -> str:
+        return f"{self.prefix}/_hb"
+
+    @property
+    def health_key(self) -> str:
+        return f"{self.prefix}/_health"
+
+    def producers(self, name: str) -> set[str]:
+        """Nodes that publish on a key one of ``name``'s inputs subscribes to."""
+        from weldseam.graph._bus import key_matches
+
+        keys = [i.key for i in self.nodes[name].inputs.values()]
+        return {other.name for other in self.nodes.values() if other.name != name
+                and any(key_matches(k, o.key) or key_matches(o.key, k) for k in keys for o in other.outputs.values())}
+
+    def upstream(self, name: str) -> set[str]:
+        """Every node whose data reaches ``name`` (producers, their producers, ...)."""
+        seen: set[str] = set()
+        todo = [name]
+        while todo:
+            for p in self.producers(todo.pop()):
+                if p not in seen and p != name:
+                    seen.add(p)
+                    todo.append(p)
+        return seen
 
 
 class _Ctx:
@@ -288,6 +317,12 @@ def parse_graph(doc: dict[str, Any], ctx: _Ctx) -> GraphSpec:
     period = graph.get("stats_period_s", 2.0)
     if not isinstance(period, (int, float)) or isinstance(period, bool) or period <= 0:
         raise ctx.error(("graph", "stats_period_s"), "stats_period_s must be a positive number of seconds")
+    heartbeat_s = graph.get("heartbeat_s", 0.1)
+    if not isinstance(heartbeat_s, (int, float)) or isinstance(heartbeat_s, bool) or not 0.01 <= heartbeat_s <= 10:
+        raise ctx.error(("graph", "heartbeat_s"), "heartbeat_s must be 0.01..10 seconds")
+    hang_periods = graph.get("hang_periods", 10)
+    if not isinstance(hang_periods, int) or isinstance(hang_periods, bool) or not 2 <= hang_periods <= 1000:
+        raise ctx.error(("graph", "hang_periods"), "hang_periods must be an integer 2..1000")
 
     zenoh_settings = _zenoh(ctx, doc.get("zenoh", {}), ("zenoh",), ZenohSettings())
     hosts_doc = doc.get("hosts", {})
@@ -461,7 +496,8 @@ def parse_graph(doc: dict[str, Any], ctx: _Ctx) -> GraphSpec:
             raise ctx.error(at, f"report {key}: no node {rnode!r}")
         if key != "tracking" and rport not in nodes[rnode].outputs:
             raise ctx.error(at, f"report {key}: node {rnode!r} has no output {rport!r}")
-    return GraphSpec(ctx.path, name, prefix, float(period), dict(report), zenoh_settings, hosts, nodes)
+    return GraphSpec(ctx.path, name, prefix, float(period), dict(report), zenoh_settings, hosts, nodes,
+                     float(heartbeat_s), int(hang_periods))
 
 
 def _intersects(a: str, b: str) -> bool:

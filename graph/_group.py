@@ -16,6 +16,10 @@ from weldseam.graph._thread import NodeThread
 
 StatsSink = Callable[[str, dict], None]
 
+#: a node thread that has not called into its io (recv, send, wait) for this long stops its
+#: heartbeat, so the supervisor treats it as hung; generous, as a first frame may compile kernels
+STALL_TIMEOUT_S = 60.0
+
 
 class NodeStartError(Exception):
     """A node's constructor failed; ``fatal`` says whether a restart could help."""
@@ -41,7 +45,10 @@ class NodeGroup:
     """Start, watch and stop a set of nodes over one bus; report their stats periodically."""
 
     def __init__(self, graph: GraphSpec, bus, stats_sink: StatsSink | None = None, *,
-                 stats_period_s: float = 1.0, instance: str | None = None):
+                 stats_period_s: float = 1.0, instance: str | None = None, heartbeats: bool = False):
+        """``heartbeats``: publish each node's heartbeat on ``<prefix>/_hb/<node>`` every
+        ``graph.heartbeat_s`` and follow the supervisor's health reports of upstream nodes
+        (a node process does; in-process runs have no one to restart a hung thread)."""
         self.graph = graph
         self.bus = bus
         self.stats_sink = stats_sink
@@ -52,6 +59,11 @@ class NodeGroup:
         self._stop = threading.Event()
         self._stats_thread = threading.Thread(target=self._stats_loop, name="stats", daemon=True)
         self._instances: dict[str, str] = {}
+        self.heartbeats = heartbeats and hasattr(bus, "session")
+        self._heartbeat_thread = threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True)
+        self._heartbeat_pubs: dict[str, object] = {}
+        self._down: dict[str, tuple[str, float]] = {}      # upstream node -> (why, when reported)
+        self._health_subs: list = []
 
     def prepare_node(self, spec: NodeSpec, on_exit: Callable[[NodeThread], None] | None = None) -> NodeThread:
         """Construct the node and its NodeIO (subscriptions declared); the thread is not started."""
@@ -65,6 +77,10 @@ class NodeGroup:
             raise NodeStartError(spec.name, text if fatal else f"{type(exc).__name__}: {text}", fatal,
                                  traceback.format_exc()) from None
         io = NodeIO(spec.name, node, self.bus, spec.inputs, spec.outputs, spec.params, log=make_logger(spec.name))
+        if self.heartbeats:
+            upstream = self.graph.upstream(spec.name)
+            self._watch_health(upstream)
+            io._upstream_down = lambda: {n: why for n, (why, _) in list(self._down.items()) if n in upstream}
         thread = NodeThread(node, io, on_exit=on_exit)
         with self._lock:
             old = self.threads.get(spec.name)
@@ -81,6 +97,57 @@ class NodeGroup:
                 self._stats_thread.start()
             except RuntimeError:
                 pass
+        if self.heartbeats and not self._heartbeat_thread.is_alive() and not self._stop.is_set():
+            try:
+                self._heartbeat_thread.start()
+            except RuntimeError:
+                pass
+
+    # -- liveness ------------------------------------------------------------------------
+    def _heartbeat_loop(self) -> None:
+        import zenoh
+
+        period = self.graph.heartbeat_s
+        while not self._stop.wait(period):
+            with self._lock:
+                items = [(name, t, self._instances[name]) for name, t in self.threads.items()]
+            now = time.monotonic()
+            for name, thread, instance in items:
+                if not thread.is_alive() or now - thread.io.last_progress > STALL_TIMEOUT_S:
+                    continue
+                pub = self._heartbeat_pubs.get(name)
+                if pub is None:
+                    pub = self._heartbeat_pubs[name] = self.bus.session.declare_publisher(
+                        f"{self.graph.heartbeat_key}/{name}", congestion_control=zenoh.CongestionControl.DROP,
+                        priority=zenoh.Priority.INTERACTIVE_HIGH, express=True)
+                try:
+                    pub.put(json.dumps({"node": name, "instance": instance, "pid": os.getpid()}).encode())
+                except Exception:
+                    pass
+
+    def _watch_health(self, nodes: set[str]) -> None:
+        """Follow the supervisor's reports on ``nodes``: down on a report, up on their next heartbeat."""
+        new = nodes - set().union(*[w for w, _ in self._health_subs]) if self._health_subs else set(nodes)
+        if not new:
+            return
+        session = self.bus.session
+
+        def on_health(sample) -> None:
+            try:
+                report = json.loads(sample.payload.to_bytes())
+                name = str(report["node"])
+            except (ValueError, KeyError, TypeError):
+                return
+            if name in nodes and report.get("alive") is False:
+                self._down[name] = (str(report.get("reason", "reported dead")), time.monotonic())
+
+        def on_heartbeat(sample) -> None:
+            name = str(sample.key_expr).rsplit("/", 1)[-1]
+            self._down.pop(name, None)
+
+        subs = [session.declare_subscriber(f"{self.graph.health_key}/{n}", on_health) for n in new]
+        subs += [session.declare_subscriber(f"{self.graph.heartbeat_key}/{n}", on_heartbeat) for n in new]
+        self._health_subs.append((new, subs))
 
     def start_node(self, spec: NodeSpec, on_exit: Callable[[NodeThread], None] | None = None) -> NodeThread:
         thread = self.prepare_node(spec, on_exit)
@@ -120,6 +187,17 @@ class NodeGroup:
         self.publish_stats()
         for t in threads:
             t.io.close()
+        for _, subs in self._health_subs:
+            for sub in subs:
+                try:
+                    sub.undeclare()
+                except Exception:
+                    pass
+        for pub in self._heartbeat_pubs.values():
+            try:
+                pub.undeclare()
+            except Exception:
+                pass
         return not any(t.is_alive() for t in threads)
 
 

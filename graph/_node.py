@@ -153,6 +153,9 @@ class NodeIO:
         self._publishers = {p: bus.publisher(s.key, s.qos, name) for p, s in outputs.items()}
         self._subs = [bus.subscribe(s.key, s.qos, self._deliverer(p)) for p, s in inputs.items()]
         self.started_ns = clock_ns()
+        #: monotonic s of the node's last call into its io (recv, send, wait): its progress
+        self.last_progress = time.monotonic()
+        self._upstream_down: Callable[[], dict[str, str]] = dict
         #: (arrival ns, publisher's send ns or None) of the message ``recv`` returned last
         self.last_timing: tuple[int, int | None] = (0, None)
 
@@ -206,6 +209,7 @@ class NodeIO:
         """
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
+            self.last_progress = time.monotonic()
             with self._cond:
                 item = None if self._stop.is_set() else self._take()
                 if item is None and not self._stop.is_set():
@@ -324,6 +328,7 @@ class NodeIO:
             raise KeyError(f"node {self.name!r} has no output {port!r} (outputs: {sorted(self._outputs)})") \
                 from None
         now = self._clock_ns()
+        self.last_progress = time.monotonic()
         with self._cond:
             msg.seq = self._seq[port]
             self._seq[port] += 1
@@ -367,7 +372,15 @@ class NodeIO:
 
     def wait(self, seconds: float) -> bool:
         """Sleep up to ``seconds``, waking early when asked to stop; return ``stopping``."""
+        self.last_progress = time.monotonic()
         return self._stop.wait(seconds)
+
+    def upstream_down(self) -> dict[str, str]:
+        """Nodes whose data reaches this one that the supervisor reports dead or hung: ``{name: why}``.
+
+        Cleared when the node's heartbeat comes back (a restart). Empty without a supervisor.
+        """
+        return self._upstream_down()
 
     def now_ns(self) -> int:
         """Wall-clock time in ns, the clock of ``Message.stamp`` (sync hosts with NTP/PTP)."""

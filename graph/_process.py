@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         _fatal(str(exc))
         return 2
     exited = threading.Event()
-    group = NodeGroup(graph, bus, zenoh_stats_sink(bus, graph))
+    group = NodeGroup(graph, bus, zenoh_stats_sink(bus, graph), heartbeats=True)
     rc = 0
     try:
         threads = []

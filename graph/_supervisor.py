@@ -7,6 +7,12 @@
   restart is logged and counted. A child that exits with :data:`EXIT_FATAL`
   (a :class:`FatalNodeError`, a bad parameter) is not restarted: the whole graph
   stops and :class:`GraphFatalError` carries its one line.
+- Liveness: every node process publishes a heartbeat per node (``<prefix>/_hb/<node>``,
+  every ``[graph] heartbeat_s``). A process whose nodes send none for ``hang_periods``
+  periods (SIGSTOPped, wedged, or a node stuck in one call for a minute) is hung: it is
+  killed (SIGKILL) and restarted like a crashed one. Every death or hang is reported on
+  ``<prefix>/_health/<node>`` (``{"node", "alive": false, "reason"}``) as soon as it is
+  seen, so nodes downstream (the robot) can stop without waiting for their own timeouts.
 - SIGINT/SIGTERM (or ``duration``) stop the graph: children get SIGTERM, then
   SIGKILL after a grace period; children also die with the supervisor
   (PR_SET_PDEATHSIG), so nothing is left behind.
@@ -65,6 +71,7 @@ class _Unit:
     failures: int = 0
     finished: bool = False
     fatal_file: str = ""
+    hung: bool = False
     extra: dict = field(default_factory=dict)
 
     @property
@@ -99,6 +106,8 @@ class Supervisor:
         self._ready_pending: set[str] = set()
         self._ready_seen: set[str] = set()
         self._barrier_open = False
+        self._beats: dict[str, float] = {}        # node -> monotonic time of its last heartbeat
+        self._hb_sub = None
 
     def log(self, text: str) -> None:
         self._log(text)
@@ -185,6 +194,11 @@ class Supervisor:
 
             self._ready_sub = self._bus.session.declare_subscriber(self._ctl("ready", "*"), on_ready)
 
+            def on_heartbeat(sample) -> None:
+                self._beats[str(sample.key_expr).rsplit("/", 1)[-1]] = time.monotonic()
+
+            self._hb_sub = self._bus.session.declare_subscriber(f"{self.graph.heartbeat_key}/*", on_heartbeat)
+
     def _ctl(self, what: str, process: str) -> str:
         return f"{self.graph.prefix}/_ctl/{what}/{self.host or '-'}/{process}"
 
@@ -207,7 +221,7 @@ class Supervisor:
                 self._bus.session.put(self._ctl("go", name), b"")
 
     def _close_session(self) -> None:
-        for sub in (self._stats_sub, getattr(self, "_ready_sub", None)):
+        for sub in (self._stats_sub, getattr(self, "_ready_sub", None), self._hb_sub):
             if sub is not None:
                 try:
                     sub.undeclare()
@@ -237,9 +251,13 @@ class Supervisor:
         if rc is None:
             if unit.failures and now - unit.started > STABLE_AFTER_S:
                 unit.failures = 0
+            self._check_hung(unit, now)
             return
         names = ", ".join(unit.node_names)
         what = "node" if self.inproc else "process"
+        if rc != 0:
+            how = "hung" if unit.hung else (f"signal {-rc}" if rc < 0 else f"exit status {rc}")
+            self._report_down(unit, f"process {unit.name!r} {'hung' if unit.hung else 'died'} ({how})")
         if rc == 0:
             self.log(f"{what} {unit.name!r} ({names}) finished")
             unit.finished = True
@@ -250,7 +268,8 @@ class Supervisor:
             self.log(f"fatal: {reason} (not restarting; stopping the graph)")
             unit.finished = True
             return
-        how = f"signal {-rc}" if rc < 0 else f"exit status {rc}"
+        how = "hung: no heartbeat, killed" if unit.hung else (f"signal {-rc}" if rc < 0 else f"exit status {rc}")
+        unit.hung = False
         if not unit.restart:
             self.log(f"{what} {unit.name!r} ({names}) died ({how}); restart = false, leaving it down")
             unit.finished = True
@@ -261,6 +280,39 @@ class Supervisor:
         self.stats.restarted(unit.node_names)
         self.log(f"{what} {unit.name!r} ({names}) died ({how}); restarting in {delay:.1f} s "
                  f"(restart #{self.stats.nodes[unit.node_names[0]].restarts})")
+
+    def _check_hung(self, unit: _Unit, now: float) -> None:
+        """SIGKILL a process whose nodes all stopped beating; _tend then restarts it like a crash."""
+        if self.inproc or unit.hung or unit.proc is None:
+            return
+        beats = [self._beats[n] for n in unit.node_names if self._beats.get(n, 0.0) > unit.started]
+        if not beats:
+            return                      # not beating yet (starting up): a crash is still noticed
+        silent = now - max(beats)
+        if silent > self.graph.heartbeat_s * self.graph.hang_periods:
+            unit.hung = True
+            self.log(f"process {unit.name!r} ({', '.join(unit.node_names)}) hung: no heartbeat for "
+                     f"{silent:.2f} s; killing it")
+            self._report_down(unit, f"process {unit.name!r} hung (no heartbeat for {silent:.2f} s)")
+            try:
+                unit.proc.kill()
+            except ProcessLookupError:
+                pass
+
+    def _report_down(self, unit: _Unit, reason: str) -> None:
+        if self.inproc or self._bus is None or unit.extra.get("reported_down") == unit.started:
+            return
+        unit.extra["reported_down"] = unit.started
+        import zenoh
+
+        for name in unit.node_names:
+            try:
+                self._bus.session.put(f"{self.graph.health_key}/{name}",
+                                      json.dumps({"node": name, "alive": False, "reason": reason}).encode(),
+                                      congestion_control=zenoh.CongestionControl.BLOCK,
+                                      priority=zenoh.Priority.INTERACTIVE_HIGH)
+            except Exception as exc:  # the report is an early warning; the robot's timeouts still hold
+                self.log(f"could not report {name!r} down: {exc}")
 
     def _start(self, unit: _Unit) -> None:
         unit.next_start = None

@@ -79,6 +79,11 @@ class RobotNode(Node):
             got = io.recv(timeout=self.tick_s)
             if got is not None:
                 self._handle(*got, io)
+            down = io.upstream_down()
+            if down:
+                # the supervisor saw a node feeding us die or hang: stop now, not at seam_timeout
+                name, why = next(iter(down.items()))
+                self.tracker.on_source_lost(f"node {name!r} reported down: {why}")
             self.tracker.tick()
             self._publish_commands(io)
             now = time.monotonic()
@@ -123,7 +128,7 @@ class RobotNode(Node):
             "velocity": np.asarray(s["velocity"], dtype=np.float64),
         }
         meta = {k: s[k] for k in ("phase", "fault", "progress", "seq_done", "moving", "retargets", "traces_done",
-                                  "seams_used", "seams_refused", "controller_fault")}
+                                  "seams_used", "seams_refused", "controller_fault", "holds", "held_at_ns")}
         meta["progress"] = float(meta["progress"])
         io.send("state", Message("weldseam/robot_state", stamp=st.stamp if st is not None else 0,
                                  frame_id="robot_base", arrays=arrays, meta=meta))

@@ -26,8 +26,11 @@ path speed against ``max_speed`` and the path's implied acceleration against
 ``max_accel``; a violation refuses the whole plan (or stops a running trace)
 with a fault, nothing is clipped. Seams whose ``frame_id`` is not the robot
 base or whose calibration is marked invalid are refused. In tracking mode a
-seam stream that goes quiet for ``seam_timeout`` s stops the arm; so does a
-controller that does not answer for ``controller_timeout`` s. ``stop`` always
+seam stream that goes quiet for ``seam_timeout`` s, or a seam source reported
+dead (``on_source_lost``), stops the arm and *holds* it (phase "held"): nothing
+moves until a fresh seam arrives (captured after the last one used), which
+continues the trace from the arc length reached when it stopped. A controller that
+does not answer for ``controller_timeout`` s stops the trace. ``stop`` always
 works; after any fault only ``resume`` (or ``home``) moves the arm again.
 """
 
@@ -259,6 +262,11 @@ class SeamTracker:
         self._state = None
         self._home: np.ndarray | None = None if params.home is None else np.asarray(params.home, float)
         self._trace_seam_stamp = 0
+        self.holds = 0
+        self.held_at = 0.0                       # clock time of the last hold (the stop sent)
+        self._held_phase: str | None = None      # the phase a hold interrupted
+        self._held_s: float | None = None        # arc length done when it stopped
+        self._held_after_ns = 0                  # only a seam captured after this ends the hold
 
     # ------------------------------------------------------------ inputs
     def on_seam(self, path, torch_dir=None, stamp_ns: int = 0, frame_id: str = ROBOT_FRAME,
@@ -271,6 +279,9 @@ class SeamTracker:
             self._note(reason)
             return False
         now = self.clock()
+        if self.phase == "held" and int(stamp_ns) <= self._held_after_ns:
+            self._note("seam captured before the hold: still holding")
+            return False
         path = np.asarray(path, dtype=np.float64)
         step = self.p.segment
         pts, s = resample_path(path, step, self.p.smooth)
@@ -287,7 +298,9 @@ class SeamTracker:
         self._last_seam_s = now
         self.seams_used += 1
         ready = self.p.mode == "trace" or not self.p.predict or len(self._history) >= 3
-        if self.phase == "idle" and self._armed and self.fault is None and ready:
+        if self.phase == "held":
+            self._resume_from_hold(now)
+        elif self.phase == "idle" and self._armed and self.fault is None and ready:
             self._start_trace(now)
         elif self.phase in ("descend", "trace") and self.p.mode == "track":
             if self._replan(now):
@@ -307,6 +320,11 @@ class SeamTracker:
         if p.ndim != 2 or p.shape[1] != 3 or len(p) < 2 or not np.all(np.isfinite(p)):
             return "seam path is not a finite (K>=2, 3) array"
         return None
+
+    def on_source_lost(self, reason: str) -> None:
+        """The seam source is gone (its node reported dead): hold now rather than at the timeout."""
+        if self.p.mode == "track" and self.phase in ("approach", "descend", "trace"):
+            self._hold(reason)
 
     def on_command(self, command: str) -> None:
         """stop | resume | home | start."""
@@ -502,18 +520,18 @@ class SeamTracker:
             self._state = st = self.ctrl.state()
             self._last_ctrl_ok = now
         except ControllerDisconnected as exc:
-            if self.phase not in ("idle", "stopped") and now - self._last_ctrl_ok > self.p.controller_timeout:
+            if self.phase not in ("idle", "stopped", "held") and now - self._last_ctrl_ok > self.p.controller_timeout:
                 self._fail(f"controller not answering for {now - self._last_ctrl_ok:.2f} s: {exc}")
-            elif self.phase not in ("idle", "stopped"):
+            elif self.phase not in ("idle", "stopped", "held"):
                 pass
             return
-        if st.fault and self.phase not in ("idle", "stopped"):
+        if st.fault and self.phase not in ("idle", "stopped", "held"):
             self._fail(f"controller fault: {st.fault}")
             return
         if self.phase in ("approach", "descend", "trace", "retreat"):
-            if (self.p.mode == "track" and self.phase in ("descend", "trace")
+            if (self.p.mode == "track" and self.phase in ("approach", "descend", "trace")
                     and now - self._last_seam_s > self.p.seam_timeout):
-                self._halt(f"no fresh seam for {now - self._last_seam_s:.2f} s (timeout {self.p.seam_timeout} s)")
+                self._hold(f"no fresh seam for {now - self._last_seam_s:.2f} s (timeout {self.p.seam_timeout} s)")
                 return
             self._feed(now, st)
         elif self.phase == "homing" and st.seq_done >= (self._sent_seqs[-1] if self._sent_seqs else 0):
@@ -596,6 +614,45 @@ class SeamTracker:
     def _fail(self, reason: str) -> None:
         self._halt(reason)
 
+    def _hold(self, reason: str) -> None:
+        """Stop on a lost seam stream; a fresh seam (not ``resume``) continues the trace."""
+        st = self._state
+        done = [item.s for seq, item in zip(self._sent_seqs, self._sent)
+                if st is not None and seq <= st.seq_done and item.s is not None]
+        self._held_phase = self.phase
+        self._held_s = max(done) if done else None
+        self._held_after_ns = self._seam.stamp_ns if self._seam is not None else 0
+        self._halt(reason)
+        self._armed = True
+        self.phase = "held"
+        self.holds += 1
+        self.held_at = self.clock()
+
+    def _resume_from_hold(self, now: float) -> None:
+        try:
+            self.ctrl.reset()
+            st = self._state = self.ctrl.state()
+        except ControllerError as exc:
+            self._note(f"cannot continue after the hold: {exc}")
+            return
+        self.fault = None
+        self.phase = "idle"
+        if self._held_phase == "approach" or st.fault:
+            self._start_trace(now)               # nothing of the seam done yet: plan it all again
+            return
+        plan = self._trace_plan(self._held_s, now, st.position)
+        try:
+            self._check(plan, st.position)
+        except SafetyError as exc:
+            self._halt(str(exc))
+            return
+        self._sent, self._sent_seqs = [], []
+        self._pending = plan
+        self._s_sent = self._held_s or 0.0
+        self._anchored = True
+        self.phase = "trace" if self._held_s is not None else "descend"
+        self._handover(self._seam.stamp_ns, "resume")
+
     def _clear_fault(self) -> None:
         if self.phase == "stopped" or self.fault:
             try:
@@ -632,5 +689,6 @@ class SeamTracker:
             "velocity": self._velocity.copy(), "seams_used": self.seams_used, "seams_refused": self.seams_refused,
             "retargets": self.retargets, "traces_done": self.traces_done,
             "seq_done": 0 if st is None else st.seq_done, "moving": False if st is None else st.moving,
+            "holds": self.holds, "held_at_ns": int(self.held_at * 1e9),
             "controller_fault": None if st is None else st.fault,
         }

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import statistics
 import time
@@ -152,24 +153,36 @@ params = {{ record = "{slow}", delay_s = 0.2 }}
         wait_until(lambda: sum(r["t_ns"] > killed_at for r in read_jsonl(rec)) >= 20, 60,
                    "the stream to resume after the restart")
         wait_until(lambda: len(read_jsonl(slow)) >= 10, 60, "the slow consumer")
+        # a hung process (SIGSTOP: alive, holding its sockets, doing nothing) is found and restarted too
+        pids = [int(m) for m in re.findall(r"started process 'relay' \(pid (\d+)\)", "\n".join(run.err))]
+        os.kill(pids[-1], signal.SIGSTOP)
+        stopped_at = time.time_ns()
+        run.wait_line(r"process 'relay' \(relay\) hung: no heartbeat", 30)
+        run.wait_line(r"process 'relay' \(relay\) died \(hung: no heartbeat, killed\); restarting", 30)
+        wait_until(lambda: sum(r["t_ns"] > stopped_at for r in read_jsonl(rec)) >= 20, 60,
+                   "the stream to resume after the hung relay's restart")
     finally:
         rc = run.terminate()
     return {"rc": rc, "run": run, "rec": read_jsonl(rec), "slow": read_jsonl(slow), "killed_at": killed_at,
-            "summary": json.loads((tmp / "summary.json").read_text()), "relay_pid": relay_pid}
+            "summary": json.loads((tmp / "summary.json").read_text()), "relay_pid": relay_pid,
+            "stopped_at": stopped_at}
 
 
 def test_a_killed_node_is_restarted_and_the_stream_resumes(local_cell):
     assert local_cell["rc"] == 0
     summary = local_cell["summary"]
-    assert summary["nodes"]["relay"]["restarts"] == 1
+    assert summary["nodes"]["relay"]["restarts"] == 2       # killed once, hung once
     assert summary["nodes"]["sink"]["restarts"] == 0
-    after = [r["value"] for r in local_cell["rec"] if r["t_ns"] > local_cell["killed_at"]]
-    before = [r["value"] for r in local_cell["rec"] if r["t_ns"] <= local_cell["killed_at"]]
+    rec = [r for r in local_cell["rec"] if r["t_ns"] <= local_cell["stopped_at"]]
+    after = [r["value"] for r in rec if r["t_ns"] > local_cell["killed_at"]]
+    before = [r["value"] for r in rec if r["t_ns"] <= local_cell["killed_at"]]
     assert len(after) >= 20 and after == sorted(after) and after[0] > before[-1]
     # the restarted relay numbers its output from 0 again; the sink takes that as a restart, not a gap
-    assert [r["seq"] for r in local_cell["rec"] if r["t_ns"] > local_cell["killed_at"]][0] < 5
+    assert [r["seq"] for r in rec if r["t_ns"] > local_cell["killed_at"]][0] < 5
+    resumed = [r["value"] for r in local_cell["rec"] if r["t_ns"] > local_cell["stopped_at"]]
+    assert len(resumed) >= 20 and resumed == sorted(resumed)
     run = local_cell["run"]
-    assert len(run.child_pids()) == 6  # five processes plus the restarted relay
+    assert len(run.child_pids()) == 7  # five processes plus the relay restarted twice
     assert not any(pid_alive(p) for p in run.child_pids()), "a node process outlived the supervisor"
 
 

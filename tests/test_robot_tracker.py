@@ -69,6 +69,8 @@ class Cell:
                 return True
             if self.tracker.traces_done or self.tracker.phase == "stopped":
                 return True
+            if until is None and self.tracker.phase == "held":
+                return True
         return False
 
 
@@ -113,23 +115,33 @@ def test_tracking_a_seam_moving_at_30_mm_s():
     np.testing.assert_allclose(tr.status()["velocity"], [0.0, 0.03, 0.0], atol=1.5e-3)
 
 
-def test_watchdog_stops_tracking_when_the_seam_stream_stops():
+def test_watchdog_holds_tracking_when_the_seam_stream_stops_until_a_fresh_seam():
     cell = Cell(velocity_mm_s=(0.0, 10.0, 0.0), mode="track", seam_timeout=0.5)
     assert cell.run(until=lambda c: c.tracker.progress() > 0.3)
     cell.camera_on = False
     cell.queue.clear()
     assert cell.run(seconds=5.0)
     tr = cell.tracker
-    assert tr.phase == "stopped" and "no fresh seam" in tr.fault
+    assert tr.phase == "held" and "no fresh seam" in tr.fault
     cell.ctrl.advance(0.5)
     st = cell.ctrl.state()
     assert not st.moving and st.buffered == 0
-    assert tr.progress() < 0.9
+    progress_at_hold = tr.progress()
+    assert progress_at_hold < 0.9
     held = st.position
-    cell.run(seconds=1.0)
+    # a seam captured before the hold (late in transit) does not end it
+    stale = cell.true_seam(cell.clock() - 2.0)
+    assert not tr.on_seam(stale, None, int((cell.clock() - 2.0) * 1e9), "robot_base", {"status": "ok"})
+    for _ in range(125):
+        cell.step()
     np.testing.assert_allclose(cell.ctrl.position(), held, atol=1e-12)   # nothing moves by itself
-    tr.on_command("resume")
-    assert tr.phase == "idle" and tr.fault is None and cell.ctrl.state().fault is None
+    # the camera comes back: the trace continues where it stopped, on the moved seam, to its end
+    cell.camera_on = True
+    cell.next_capture = cell.clock()
+    cell.errors.clear()
+    assert cell.run(seconds=30.0, until=lambda c: c.tracker.traces_done >= 1)
+    assert tr.phase == "idle" and tr.fault is None and tr.holds == 1
+    assert np.percentile(cell.errors, 90) < 0.002     # the torch followed the moved seam after the hold
 
 
 def test_targets_outside_the_workspace_are_refused_before_moving():
