@@ -1,4 +1,10 @@
-"""Atomic file output: a reader never sees a half-written result."""
+"""Atomic file output: a reader never sees a half-written result.
+
+Outputs are checked before any work (:func:`check_output_path`: the folder exists,
+the path is not a folder, a device or a pipe), and the atomic rename never goes over
+anything but a regular file, so ``--out /dev/full`` fails cleanly instead of
+replacing the device node.
+"""
 
 from __future__ import annotations
 
@@ -10,18 +16,47 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 
+def check_output_path(path: str | os.PathLike) -> Path:
+    """Raise InputError unless ``path`` can take an output file (call before doing the work).
+
+    Its folder must exist and be writable; ``path`` itself must not exist or be a
+    regular file (a symlink to one is fine: the link is replaced, as with any editor).
+    """
+    import stat
+
+    from weldseam.errors import InputError
+
+    path = Path(path)
+    if not str(path) or str(path).endswith(os.sep):
+        raise InputError("output path names a folder, not a file", path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError("output folder does not exist", parent)
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError("output folder is not writable", parent)
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return path
+    except OSError as exc:
+        raise InputError(f"cannot use as an output: {exc.strerror}", path) from None
+    if stat.S_ISDIR(st.st_mode):
+        raise InputError("output path is a folder", path)
+    if not stat.S_ISREG(st.st_mode):
+        raise InputError("output path exists and is not a regular file (a device, pipe or socket): "
+                         "refusing to replace it", path)
+    return path
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it over ``path`` on success.
 
     On any exception the temporary file is removed and ``path`` is untouched.
+    Refuses (InputError) when ``path`` is anything but a regular file or absent.
     """
-    path = Path(path)
+    path = check_output_path(path)
     parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        from weldseam.errors import InputError
-
-        raise InputError("output folder does not exist", parent)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
     os.close(fd)
     tmp_path = Path(tmp)
@@ -31,6 +66,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp_path, 0o666 & ~umask)
+        check_output_path(path)          # again: something may have appeared there meanwhile
         os.replace(tmp_path, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

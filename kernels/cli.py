@@ -16,7 +16,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Time each processing stage on the built-in synthetic scenes (512x424, 640x480 and "
                     "1280x800 organized; 1M and 4M points unorganized) or on the given clouds. "
                     "'weldseam bench graph' benchmarks the Zenoh graph instead.")
-    p.add_argument("what", nargs="?", choices=["graph"], help="'graph': the graph runtime's benchmark")
+    p.add_argument("what", nargs="?", choices=["graph", "safety"],
+                   help="'graph': the graph runtime's benchmark; 'safety': stop latency and the Modbus surface")
     p.add_argument("graph_args", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     p.add_argument("--cloud", action="append", metavar="FILE", help="benchmark this cloud (repeatable)")
     p.add_argument("--stage", action="append", choices=STAGES, metavar="NAME",
@@ -28,8 +29,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_bench(args: argparse.Namespace) -> int:
-    if args.what == "graph":
-        from weldseam.graph.bench import main as graph_main
+    if args.what in ("graph", "safety"):
+        from importlib import import_module
+
+        graph_main = import_module(f"weldseam.graph.{'bench' if args.what == 'graph' else 'safety_bench'}").main
 
         argv = list(args.graph_args or [])
         if args.json and "--json" not in argv:

@@ -132,7 +132,7 @@ class RobotNode(Node):
         meta["progress"] = float(meta["progress"])
         io.send("state", Message("weldseam/robot_state", stamp=st.stamp if st is not None else 0,
                                  frame_id="robot_base", arrays=arrays, meta=meta))
-        io.report(robot={"phase": s["phase"], "fault": s["fault"], "retargets": s["retargets"],
+        io.report(robot={"phase": s["phase"], "fault": s["fault"], "retargets": s["retargets"], "holds": s["holds"],
                          "traces_done": s["traces_done"]})
 
     def stop(self) -> None:
