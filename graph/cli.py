@@ -27,7 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Run a Zenoh router for a multi-host cell. --config takes a Zenoh JSON5 "
                                    "config (the same file zenohd -c takes: auth, access control, TLS).")
     r.add_argument("--listen", action="append", metavar="ENDPOINT",
-                   help="endpoint to listen on (repeatable; default tcp/0.0.0.0:7447 unless --config sets one)")
+                   help="endpoint to listen on (repeatable; default tcp/127.0.0.1:7447, loopback only, unless "
+                        "--config sets one); another host's address without TLS and access control is warned about")
     r.add_argument("--config", metavar="FILE", help="Zenoh JSON5 config file")
     r.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     r.set_defaults(func=run_router_cmd)
