@@ -115,10 +115,18 @@ def read_data(path: str | os.PathLike) -> CalibrationData:
         raise InputError("expected a JSON object with calibration samples", path)
     if doc.get("format") not in (None, FORMAT):
         raise InputError(f"format is {doc.get('format')!r}, expected {FORMAT!r}", path)
+    if doc.get("units", "m") != "m":
+        raise InputError(f"units is {doc.get('units')!r}: datasets hold metres (\"units\": \"m\"); "
+                         "convert the coordinates rather than the label", path)
     try:
         data = _from_json(doc)
     except InputError as exc:
         raise InputError(exc.message, path) from None
+    for name, a in (("camera_xyz", data.camera_xyz), ("robot_xyz", data.robot_xyz)):
+        bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
+        if bad.size:
+            raise InputError(f"sample {bad[0]}: {name} is not finite ({a[bad[0]].tolist()}); "
+                             f"{bad.size} sample(s) affected", path)
     return CalibrationData(**{**data.__dict__, "path": path})
 
 

@@ -28,9 +28,12 @@ def read_npz(path: str | os.PathLike) -> Frame:
         raise InputError(f"not a readable .npz file ({exc})", path) from None
     intr = None
     if "intrinsics" in arrays:
-        k = np.asarray(arrays["intrinsics"], dtype=np.float64).ravel()
-        if k.size != 4:
-            raise InputError("'intrinsics' must hold [fx, fy, cx, cy]", path)
+        k = arrays["intrinsics"]
+        if k.dtype.kind not in "iuf" or k.size != 4:
+            raise InputError("'intrinsics' must hold four numbers [fx, fy, cx, cy]", path)
+        k = k.astype(np.float64).ravel()
+        if not np.all(np.isfinite(k)) or k[0] <= 0 or k[1] <= 0:
+            raise InputError("'intrinsics' must be finite with fx, fy > 0", path)
     if "points" in arrays:
         pts = arrays["points"]
         if pts.dtype.kind != "f":
@@ -41,6 +44,8 @@ def read_npz(path: str | os.PathLike) -> Frame:
             intr = CameraIntrinsics(pts.shape[1], pts.shape[0], *map(float, k))
     elif "depth" in arrays:
         depth = arrays["depth"]
+        if depth.dtype.kind not in "iuf":
+            raise InputError(f"'depth' must be numeric, got {depth.dtype}", path)
         if depth.ndim != 2 or "intrinsics" not in arrays:
             raise InputError("'depth' must be H x W and come with 'intrinsics'", path)
         intr = CameraIntrinsics(depth.shape[1], depth.shape[0], *map(float, k))
@@ -51,9 +56,32 @@ def read_npz(path: str | os.PathLike) -> Frame:
         raise InputError("npz holds neither 'points' nor 'depth'", path)
     if pts.size == 0:
         raise InputError("cloud has no points", path)
-    return Frame(points=pts.astype(np.float32), colors=arrays.get("colors"), intrinsics=intr,
-                 stamp=int(arrays.get("stamp", 0)), seq=int(arrays.get("seq", 0)),
-                 frame_id=str(arrays.get("frame_id", "camera")), meta={"format": "npz"})
+    colors = arrays.get("colors")
+    if colors is not None and (colors.dtype.kind not in "iuf" or colors.shape[:-1] != pts.shape[:-1]
+                               or colors.shape[-1] not in (3, 4)):
+        raise InputError(f"'colors' must be numeric with one RGB(A) per point, got {colors.dtype} "
+                         f"{colors.shape}", path)
+    return Frame(points=pts.astype(np.float32), colors=colors, intrinsics=intr,
+                 stamp=_scalar_int(arrays, "stamp", path), seq=_scalar_int(arrays, "seq", path),
+                 frame_id=_scalar_str(arrays, "frame_id", "camera", path), meta={"format": "npz"})
+
+
+def _scalar_int(arrays: dict, key: str, path: str) -> int:
+    if key not in arrays:
+        return 0
+    v = arrays[key]
+    if v.size != 1 or v.dtype.kind not in "iu":
+        raise InputError(f"'{key}' must be one integer, got {v.dtype} of shape {v.shape}", path)
+    return int(v.ravel()[0])
+
+
+def _scalar_str(arrays: dict, key: str, default: str, path: str) -> str:
+    if key not in arrays:
+        return default
+    v = arrays[key]
+    if v.size != 1 or v.dtype.kind != "U":
+        raise InputError(f"'{key}' must be one string, got {v.dtype} of shape {v.shape}", path)
+    return str(v.ravel()[0])
 
 
 def write_npz(path: str | os.PathLike, frame: Frame) -> None:

@@ -120,7 +120,7 @@ def read_pcd(path: str | os.PathLike) -> Frame:
         from pypcd4 import PointCloud
 
         pc = PointCloud.from_fileobj(io.BytesIO(data))
-        table = pc.pc_data
+        table = np.atleast_1d(pc.pc_data)        # a one-point ascii cloud comes back 0-d
     except Exception as exc:  # pypcd4 raises many kinds; all mean a damaged payload
         raise InputError(f"cannot decode the {h['data']} payload ({type(exc).__name__}: {exc})", path) from None
     if len(table) != n:

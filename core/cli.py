@@ -57,6 +57,32 @@ def build_parser() -> ArgumentParser:
     return parser
 
 
+#: options that name an output file, in every command that has them; they are checked before
+#: the command does any work, so a bad output path never costs a run or leaves half the outputs
+OUTPUT_OPTIONS = ("out", "json", "preview", "plot")
+#: commands whose --out is a folder they create
+FOLDER_OUTPUTS = {("sim", "sequence")}
+
+
+def check_outputs(args) -> None:
+    from weldseam.fileio import check_output_path
+
+    command = (getattr(args, "command", None), getattr(args, "sim_command", None))
+    for name in OUTPUT_OPTIONS:
+        value = getattr(args, name, None)
+        if not isinstance(value, str) or (name == "out" and command in FOLDER_OUTPUTS):
+            continue
+        check_output_path(value)
+
+
+def check_params_file(args) -> None:
+    """The seam pipeline's parameter file (extract, eval): read and range-checked before any work."""
+    if getattr(args, "command", None) in ("extract", "eval") and isinstance(getattr(args, "params", None), str):
+        from weldseam.param_ranges import load_checked_seam_params
+
+        load_checked_seam_params(args.params)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -64,6 +90,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 0 if args.command is None else 2
     try:
+        check_outputs(args)
+        check_params_file(args)
         return int(args.func(args) or 0)
     except InputError as exc:
         sys.stderr.write(f"error: {exc}\n")

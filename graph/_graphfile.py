@@ -18,13 +18,28 @@ from pathlib import Path
 from typing import Any
 
 from weldseam.errors import InputError
-from weldseam.graph._node import InputSpec, Node, OutputSpec
+from weldseam.graph._node import FatalNodeError, InputSpec, Node, OutputSpec
 from weldseam.graph._qos import QOS
 from weldseam.graph._tomlpos import key_lines, line_of
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]*$")
 _MODES = ("peer", "client", "router")
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream|unixpipe|serial|vsock)/.+")
+# IP transports need host:port (an IPv6 host in brackets); then optional ?metadata / #config
+_IP_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})([?#].*)?$")
+
+
+def endpoint_problem(endpoint: str) -> str | None:
+    """Why ``endpoint`` is not a usable Zenoh endpoint, or None."""
+    if not _ENDPOINT.match(endpoint):
+        return f"bad zenoh endpoint {endpoint!r} (expected <protocol>/<address>, e.g. tcp/10.0.0.2:7447)"
+    if endpoint.split("/", 1)[0] in ("tcp", "udp", "tls", "quic", "ws"):
+        m = _IP_ENDPOINT.match(endpoint)
+        if not m:
+            return f"bad zenoh endpoint {endpoint!r}: needs <host>:<port>, e.g. tcp/10.0.0.2:7447"
+        if not 0 <= int(m.group(3)) <= 65535:
+            return f"bad zenoh endpoint {endpoint!r}: port {m.group(3)} is not 0..65535"
+    return None
 
 _GRAPH_KEYS = {"name", "prefix", "stats_period_s", "report", "heartbeat_s", "hang_periods"}
 _REPORT_KEYS = {"end_to_end", "seams", "commands", "tracking"}
@@ -257,8 +272,9 @@ def _zenoh(ctx: _Ctx, table: Any, where: tuple, base: ZenohSettings) -> ZenohSet
             if not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
                 raise ctx.error(at, f"zenoh {key} must be a list of endpoints like \"tcp/127.0.0.1:7447\"")
             for v in value:
-                if not _ENDPOINT.match(v):
-                    raise ctx.error(at, f"bad zenoh endpoint {v!r} (expected <protocol>/<address>, e.g. tcp/10.0.0.2:7447)")
+                problem = endpoint_problem(v)
+                if problem:
+                    raise ctx.error(at, problem)
             value = tuple(value)
         elif key in ("shm", "multicast_scouting", "mtls"):
             if not isinstance(value, bool):
@@ -462,6 +478,10 @@ def parse_graph(doc: dict[str, Any], ctx: _Ctx) -> GraphSpec:
         problem = _param_problem(cls, params)
         if problem:
             raise ctx.error(where + ("params",), f"node {nname!r}: {problem}")
+        try:
+            cls.check_params(dict(params))
+        except (FatalNodeError, InputError, ValueError, TypeError) as exc:
+            raise ctx.error(where + ("params",) if "params" in table else where, f"node {nname!r}: {exc}") from None
         host = table.get("host")
         if host is not None and (not isinstance(host, str) or (hosts and host not in hosts)):
             raise ctx.error(where + ("host",), f"node {nname!r}: host {host!r} is not listed under [hosts] "
@@ -474,6 +494,8 @@ def parse_graph(doc: dict[str, Any], ctx: _Ctx) -> GraphSpec:
             raise ctx.error(where + ("restart",), "restart must be true or false")
         nodes[nname] = NodeSpec(nname, spec, cls, dict(params), ins, outputs_by_node[nname], host, process,
                                 restart, ctx.line(where))
+
+    _check_acyclic(ctx, nodes, raw)
 
     hosts_of_process: dict[str, set] = {}
     for n in nodes.values():
@@ -498,6 +520,45 @@ def parse_graph(doc: dict[str, Any], ctx: _Ctx) -> GraphSpec:
             raise ctx.error(at, f"report {key}: node {rnode!r} has no output {rport!r}")
     return GraphSpec(ctx.path, name, prefix, float(period), dict(report), zenoh_settings, hosts, nodes,
                      float(heartbeat_s), int(hang_periods))
+
+
+def _check_acyclic(ctx: _Ctx, nodes: dict[str, NodeSpec], raw: list) -> None:
+    """A node fed by its own output, or a ring of nodes feeding each other, never settles
+    (every message makes more): refuse them, naming the input that closes the loop."""
+    where_of = {table["name"]: where for where, table, _, _ in raw}
+
+    def feeding(name: str, port: str) -> list[str]:
+        key = nodes[name].inputs[port].key
+        return [o.name for o in nodes.values()
+                if any(_intersects(key, out.key) or _intersects(out.key, key) for out in o.outputs.values())]
+
+    for name, spec in nodes.items():
+        for port in spec.inputs:
+            if name in feeding(name, port):
+                raise ctx.error(where_of[name] + ("inputs", port),
+                                f"input {port!r} of node {name!r} is fed by its own output (a self-loop)")
+    state: dict[str, int] = {}          # 1 on the current path, 2 done
+    path: list[tuple[str, str]] = []
+
+    def visit(name: str) -> None:
+        state[name] = 1
+        for port in nodes[name].inputs:
+            for src in feeding(name, port):
+                path.append((name, port))
+                if state.get(src) == 1:
+                    ring = [n for n, _ in path[[n for n, _ in path].index(src):]] if src in [n for n, _ in path] \
+                        else [name]
+                    loop = " <- ".join(ring + [src])
+                    raise ctx.error(where_of[name] + ("inputs", port),
+                                    f"the graph has a cycle: {loop} (input {port!r} of node {name!r} closes it)")
+                if state.get(src) != 2:
+                    visit(src)
+                path.pop()
+        state[name] = 2
+
+    for name in nodes:
+        if name not in state:
+            visit(name)
 
 
 def _intersects(a: str, b: str) -> bool:

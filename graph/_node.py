@@ -76,6 +76,14 @@ class Node:
     def __init__(self, **params: Any) -> None:
         self.params = params
 
+    @classmethod
+    def check_params(cls, params: Mapping[str, Any]) -> None:
+        """Validate parameter values when the graph file is loaded, before any process starts.
+
+        Raise FatalNodeError, InputError or ValueError with what is wrong. Must be cheap
+        and touch no device; the default accepts anything the signature accepts.
+        """
+
     def start(self, io: "NodeIO") -> None:
         """Called once before ``run``; open devices here (raise FatalNodeError if absent)."""
 

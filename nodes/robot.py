@@ -38,6 +38,17 @@ class RobotNode(Node):
     inputs = {"seam_robot": "reliable", "command": "reliable"}
     outputs = {"state": "latest", "command_out": "reliable"}
 
+    @classmethod
+    def check_params(cls, params):
+        node = cls(**params)            # validates torch, rates and every tracker parameter
+        from weldseam.errors import InputError
+        from weldseam.robot import open_controller
+
+        try:
+            open_controller(node.spec, **node.controller_options)     # built, not connected
+        except (InputError, TypeError, ValueError) as exc:
+            raise FatalNodeError(f"robot: controller {node.spec!r}: {exc}") from None
+
     def __init__(self, controller: str = "sim", controller_options: dict | None = None, tick_hz: float = 125.0,
                  state_hz: float = 50.0, torch: str = "seam", **params: Any):
         super().__init__(controller=controller, **params)
@@ -50,8 +61,8 @@ class RobotNode(Node):
             self.tracker_params = TrackerParams.from_dict(params)
         except (TypeError, ValueError) as exc:
             raise FatalNodeError(f"robot: {exc}") from None
-        if not (tick_hz > 0 and state_hz > 0):
-            raise FatalNodeError("robot: tick_hz and state_hz must be > 0")
+        if not all(isinstance(v, (int, float)) and 1 <= v <= 1000 for v in (tick_hz, state_hz)):
+            raise FatalNodeError(f"robot: tick_hz and state_hz must be 1..1000 Hz, got {tick_hz!r}, {state_hz!r}")
         self.spec = controller
         self.controller_options = dict(controller_options or {})
         self.tick_s = 1.0 / float(tick_hz)

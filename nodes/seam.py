@@ -47,13 +47,23 @@ class SeamNode(Node):
     inputs = {"frame": "latest"}
     outputs = {"seam": "reliable"}
 
+    @classmethod
+    def check_params(cls, params):
+        from weldseam.param_ranges import load_checked_seam_params
+
+        device = params.get("device", "cpu")
+        if not isinstance(device, str) or not (device == "cpu" or device.startswith("cuda")):
+            raise FatalNodeError(f"seam: device {device!r} must be cpu or cuda[:N]")
+        load_checked_seam_params(params.get("params"))
+
     def __init__(self, device: str = "cpu", params: str | None = None, **kw: Any):
         super().__init__(device=device, params=params, **kw)
         from weldseam.errors import InputError
-        from weldseam.seam import SeamExtractor, load_params
+        from weldseam.param_ranges import load_checked_seam_params
+        from weldseam.seam import SeamExtractor
 
         try:
-            self.extractor = SeamExtractor(load_params(params), device=device)
+            self.extractor = SeamExtractor(load_checked_seam_params(params), device=device)
         except InputError as exc:
             raise FatalNodeError(f"seam: {exc}") from None
 

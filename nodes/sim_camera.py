@@ -100,6 +100,10 @@ class SimCamera(Node):
 
     outputs = {"frame": "latest", "truth": "reliable"}
 
+    @classmethod
+    def check_params(cls, params):
+        cls(**params)        # the constructor only validates and stores; rendering starts in start()
+
     def __init__(self, family: str = "paper_curved", seed: int = 0, camera: str = "kinect_v2",
                  noise: str | None = None, systematic: bool = True, fps: float = 10.0, speed_mm_s: float = 0.0,
                  angular_speed_deg_s: float = 0.0, direction_deg: float | None = 90.0, span_m: float = 0.6,

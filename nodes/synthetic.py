@@ -24,12 +24,18 @@ class SyntheticSource(Node):
 
     outputs = {"frame": "latest"}
 
+    @classmethod
+    def check_params(cls, params):
+        cls(**params)
+
     def __init__(self, payload: str = "depth", rate_hz: float = 30.0, count: int = 0, seed: int = 0):
         super().__init__()
         if payload not in PAYLOADS:
             raise FatalNodeError(f"payload {payload!r} unknown (choose from {', '.join(PAYLOADS)})")
-        if rate_hz < 0:
-            raise FatalNodeError(f"rate_hz {rate_hz} must be >= 0")
+        if not (isinstance(rate_hz, (int, float)) and 0 <= rate_hz <= 10_000):
+            raise FatalNodeError(f"rate_hz {rate_hz!r} must be 0..10000 (0 = flat out)")
+        if not isinstance(count, int) or count < 0:
+            raise FatalNodeError(f"count {count!r} must be a whole number >= 0 (0 = forever)")
         self.array_name, self.shape = PAYLOADS[payload]
         self.rate_hz = float(rate_hz)
         self.count = int(count)
@@ -70,8 +76,17 @@ class SequenceSource(Node):
 
     outputs = {"out": "reliable"}
 
+    @classmethod
+    def check_params(cls, params):
+        cls(**params)
+
     def __init__(self, rate_hz: float = 100.0, count: int = 100, start_delay_s: float = 0.0):
         super().__init__()
+        if not (isinstance(rate_hz, (int, float)) and 0 <= rate_hz <= 10_000):
+            raise FatalNodeError(f"rate_hz {rate_hz!r} must be 0..10000 (0 = flat out)")
+        if not isinstance(count, int) or count < 0 or not (isinstance(start_delay_s, (int, float))
+                                                           and start_delay_s >= 0):
+            raise FatalNodeError("count must be a whole number >= 0 and start_delay_s >= 0")
         self.rate_hz, self.count, self.start_delay_s = float(rate_hz), int(count), float(start_delay_s)
 
     def run(self, io: NodeIO) -> None:

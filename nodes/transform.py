@@ -40,6 +40,24 @@ class CalibTransform(Node):
     inputs = {"seam": "reliable"}
     outputs = {"seam_robot": "reliable"}
 
+    @classmethod
+    def check_params(cls, params):
+        import json
+
+        model = params.get("model")
+        if not model:
+            raise FatalNodeError("calib_transform: no calibration model given (param 'model' = MODEL.json "
+                                 "from 'weldseam calib fit')")
+        try:
+            with open(model, encoding="utf-8") as f:
+                doc = json.load(f)
+        except OSError as exc:
+            raise FatalNodeError(f"calib_transform: model {model}: {exc.strerror or exc}") from None
+        except ValueError as exc:
+            raise FatalNodeError(f"calib_transform: model {model}: not JSON ({exc})") from None
+        if not isinstance(doc, dict):
+            raise FatalNodeError(f"calib_transform: model {model}: not a calibration model (weldseam calib fit)")
+
     def __init__(self, model: str | None = None, **params: Any):
         super().__init__(model=model, **params)
         from weldseam.calib import load_model

@@ -185,17 +185,23 @@ def run_replay(args: argparse.Namespace) -> int:
         sys.stderr.write(f"replaying {args.file} on {' '.join(keys)} at rate {args.rate:g}"
                          + (" (looping)" if args.loop else "") + "\n")
         sys.stderr.flush()
+        interrupted = False
         try:
             stats = replayer.run(stop)
         except KeyboardInterrupt:
-            stats = replayer.stats
+            stats, interrupted = replayer.stats, True
     finally:
         replayer.close()
         if session is not None:
             session.close()
+    s = stats.summary()
+    if s["messages"] == 0 and not (interrupted or stop.is_set()):
+        from weldseam.errors import InputError
+
+        why = stats.truncated or "no readable message in the selected range"
+        raise InputError(f"nothing to replay: {why}", args.file)
     if stats.truncated:
         sys.stderr.write(f"warning: {args.file}: {stats.truncated}\n")
-    s = stats.summary()
     late = "" if s["late_ms_p50"] is None else f", late p50 {s['late_ms_p50']:.2f} ms p99 {s['late_ms_p99']:.2f} ms"
     print(f"replayed {s['messages']} messages ({s['loops']} pass{'es' if s['loops'] != 1 else ''}){late}")
     for topic, n in sorted(s["topics"].items()):
