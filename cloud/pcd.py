@@ -122,7 +122,8 @@ def read_pcd(path: str | os.PathLike) -> Frame:
         pc = PointCloud.from_fileobj(io.BytesIO(data))
         table = np.atleast_1d(pc.pc_data)        # a one-point ascii cloud comes back 0-d
     except Exception as exc:  # pypcd4 raises many kinds; all mean a damaged payload
-        raise InputError(f"cannot decode the {h['data']} payload ({type(exc).__name__}: {exc})", path) from None
+        first = (str(exc).strip().splitlines() or [""])[0]     # pydantic errors run over many lines
+        raise InputError(f"cannot decode the {h['data']} payload ({type(exc).__name__}: {first})", path) from None
     if len(table) != n:
         raise InputError(f"truncated: {len(table)} of {n} points present", path)
     xyz = np.stack([np.asarray(table[a], dtype=np.float32) for a in "xyz"], axis=-1)

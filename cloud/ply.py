@@ -32,7 +32,10 @@ def read_ply(path: str | os.PathLike) -> Frame:
     end = data.find(b"end_header")
     if end < 0:
         raise InputError("PLY header has no end_header", path)
-    body = data.index(b"\n", end) + 1
+    newline = data.find(b"\n", end)
+    if newline < 0:
+        raise InputError("PLY header: no line break after end_header", path)
+    body = newline + 1
     try:
         lines = data[:end].decode("ascii").splitlines()
     except UnicodeDecodeError:
@@ -55,13 +58,20 @@ def read_ply(path: str | os.PathLike) -> Frame:
             elements.append((parts[1], count, []))
         elif parts[0] == "property" and elements:
             if parts[1] == "list" and len(parts) == 5:
-                elements[-1][2].append((parts[4], _TYPES.get(parts[2]), _TYPES.get(parts[3], "")))
+                if parts[2] not in _TYPES or parts[3] not in _TYPES:
+                    raise InputError(f"PLY property line {line!r}: unknown list types", path)
+                elements[-1][2].append((parts[4], _TYPES[parts[2]], _TYPES[parts[3]]))
             elif len(parts) == 3 and parts[1] in _TYPES:
                 elements[-1][2].append((parts[2], None, _TYPES[parts[1]]))
             else:
                 raise InputError(f"PLY property line {line!r} not understood", path)
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
         raise InputError(f"PLY format {fmt!r} not supported", path)
+    for name, _, props in elements:
+        seen = [p[0] for p in props]
+        twice = sorted({p for p in seen if seen.count(p) > 1})
+        if twice:
+            raise InputError(f"PLY element {name} declares property {twice[0]!r} more than once", path)
     vertex = next((e for e in elements if e[0] == "vertex"), None)
     if vertex is None:
         raise InputError("PLY has no vertex element", path)

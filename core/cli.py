@@ -75,6 +75,11 @@ def check_outputs(args) -> None:
         check_output_path(value)
 
 
+def _one_line(exc: BaseException) -> str:
+    """The message on one line, whatever a library put in it (the contract is one error line)."""
+    return "; ".join(part.strip() for part in str(exc).splitlines() if part.strip())
+
+
 def check_params_file(args) -> None:
     """The seam pipeline's parameter file (extract, eval): read and range-checked before any work."""
     if getattr(args, "command", None) in ("extract", "eval") and isinstance(getattr(args, "params", None), str):
@@ -94,10 +99,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_params_file(args)
         return int(args.func(args) or 0)
     except InputError as exc:
-        sys.stderr.write(f"error: {exc}\n")
+        sys.stderr.write(f"error: {_one_line(exc)}\n")
         return 2
     except WeldseamError as exc:
-        sys.stderr.write(f"error: {exc}\n")
+        sys.stderr.write(f"error: {_one_line(exc)}\n")
         return 1
     except KeyboardInterrupt:
         sys.stderr.write("interrupted\n")

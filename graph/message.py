@@ -141,6 +141,8 @@ def decode(data: Any, copy: bool = False) -> Message:
         frame_id = str(header.pop("frame_id"))
     except (KeyError, TypeError, ValueError) as exc:
         raise MessageError(f"header lacks a required field ({exc})") from None
+    if not isinstance(specs, list) or not all(isinstance(spec, dict) for spec in specs):
+        raise MessageError("header 'arrays' is not a list of array descriptions")
     arrays: dict[str, np.ndarray] = {}
     for spec in specs:
         try:

@@ -197,17 +197,28 @@ def bench_stop(graph_path: str | None, node: str, injections: int, seed: int, pr
                     time.sleep(0.3)
                 return m.get("phase") == "trace" and m.get("moving")
 
-            if not _wait(tracing, 180):
+            # inject only while a good part of the trace is still ahead (a trace that ends by
+            # itself in the meantime would be no stop to measure)
+            for _attempt in range(20):
+                if not _wait(tracing, 180):
+                    break
+                time.sleep(rng.uniform(0.3, 1.5))
+                m = probe.meta()
+                if m.get("phase") == "trace" and m.get("moving") and float(m.get("progress", 1.0)) < 0.7:
+                    break
+            else:
+                m = {}
+            if not (m.get("phase") == "trace" and m.get("moving")):
                 rows.append({"injection": how, "error": "the robot did not trace within 180 s"})
                 break
-            time.sleep(rng.uniform(0.3, 1.5))
-            holds_before = probe.meta().get("holds", 0)
+            progress_at = float(m.get("progress", 0.0))
+            holds_before = m.get("holds", 0)
             pid = pids[process]
             t_inject = time.time_ns()
             os.kill(pid, signal.SIGKILL if how == "kill -9" else signal.SIGSTOP)
             stopped = _wait(lambda: probe.meta().get("holds", 0) > holds_before, 30, step=0.005)
             m = probe.meta()
-            row: dict[str, Any] = {"injection": how, "pid": pid}
+            row: dict[str, Any] = {"injection": how, "pid": pid, "progress_at_injection": progress_at}
             if not stopped:
                 row["error"] = "the robot did not stop within 30 s"
             else:
