@@ -257,3 +257,31 @@ def test_the_fuzzers_reach_valid_files_too(target, capsys):
         path = os.path.join(d, f"ok.{target}")
         Path(path).write_bytes(data[target])
         assert main(["info", path]) == 0
+
+
+# -- seam parameter files -------------------------------------------------------------------
+
+_sections = {"table": ["distance_threshold", "max_iterations", "seed_sigma", "grow_sigma", "min_height"],
+             "cluster": ["min_cluster_size", "min_part_fraction"], "normals": ["method", "smoothing_size"],
+             "edges": ["hc_canny_low", "hc_canny_high", "max_search_neighbors"],
+             "interface": ["max_gap", "band", "max_normal_angle"], "path": ["spacing", "smoothing", "max_bridge"],
+             "bogus": ["x"]}
+_param_line = st.sampled_from(sorted(_sections)).flatmap(
+    lambda sec: st.tuples(st.just(sec), st.sampled_from(_sections[sec] + ["typo"]), _toml_value))
+
+
+@settings(FUZZ, max_examples=_examples(150))
+@given(doc=st.one_of(st.lists(_param_line, max_size=6).map(
+    lambda items: "".join(f"[{sec}]\n{key} = {value}\n" for sec, key, value in items)),
+    st.binary(max_size=120).map(lambda b: b.decode("latin-1"))))
+def test_seam_parameter_files_raise_only_input_errors(doc):
+    from weldseam.errors import InputError
+    from weldseam.param_ranges import load_checked_seam_params
+
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d, "p.toml")
+        path.write_bytes(doc.encode("utf-8", "surrogateescape"))
+        try:
+            load_checked_seam_params(path)
+        except InputError as exc:
+            assert str(exc).startswith(str(path)) and "\n" not in str(exc).strip(), str(exc)
