@@ -86,6 +86,7 @@ class RobotNode(Node):
 
     def run(self, io: NodeIO) -> None:
         next_state = 0.0
+        phase = None
         while not io.stopping:
             got = io.recv(timeout=self.tick_s)
             if got is not None:
@@ -96,6 +97,10 @@ class RobotNode(Node):
                 name, why = next(iter(down.items()))
                 self.tracker.on_source_lost(f"node {name!r} reported down: {why}")
             self.tracker.tick()
+            if self.tracker.phase != phase:
+                why = f": {self.tracker.fault}" if self.tracker.phase in ("held", "stopped") else ""
+                io.log(f"phase {phase or 'start'} -> {self.tracker.phase}{why}")
+                phase = self.tracker.phase
             self._publish_commands(io)
             now = time.monotonic()
             if now >= next_state:

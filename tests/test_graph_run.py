@@ -8,6 +8,7 @@ import re
 import signal
 import statistics
 import time
+from pathlib import Path
 
 import pytest
 
@@ -280,3 +281,38 @@ inputs.in = "camera/frame"
         for p in left:
             os.kill(p, signal.SIGKILL)
         raise AssertionError(f"node processes {left} outlived the supervisor:\n" + "\n".join(run.err[-30:]))
+
+
+def test_robot_holds_at_once_when_its_seam_source_is_killed_and_continues_on_fresh_seams(tmp_path):
+    """The supervisor's death report stops the arm long before seam_timeout (set to 30 s here)."""
+    graph = tmp_path / "g.toml"
+    graph.write_text(f"""
+[graph]
+name = "hold"
+prefix = "{unique_prefix('hold')}"
+
+[[nodes]]
+name = "src"
+node = "liveness_nodes:StraightSeamSource"
+
+[[nodes]]
+name = "robot"
+node = "robot"
+params = {{ controller = "sim", mode = "track", speed = 0.01, seam_timeout = 30.0, torch = "fixed" }}
+inputs.seam_robot = "src/seam"
+inputs.command = {{ key = "{unique_prefix('hold')}/command", external = true }}
+""")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).parent),
+                                                       os.environ.get("PYTHONPATH", "")]))
+    run = weldseam_graph("run", graph, "--quiet", env=env)
+    try:
+        run.wait_line(r"\[robot\] phase \w+ -> trace", 60)
+        src_pid = int(run.wait_line(r"started process 'src' \(pid (\d+)\)").group(1))
+        os.kill(src_pid, signal.SIGKILL)
+        held = run.wait_line(r"\[robot\] phase trace -> held: (.*)", 20).group(1)
+        assert "reported down" in held and "'src'" in held
+        # the restarted source's seams are fresh: the trace continues and finishes
+        run.wait_line(r"\[robot\] phase held -> trace", 60)
+        run.wait_line(r"\[robot\] phase trace -> (retreat|idle)", 60)
+    finally:
+        run.terminate()
