@@ -62,7 +62,8 @@ class NodeGroup:
         self.heartbeats = heartbeats and hasattr(bus, "session")
         self._heartbeat_thread = threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True)
         self._heartbeat_pubs: dict[str, object] = {}
-        self._down: dict[str, tuple[str, float]] = {}      # upstream node -> (why, when reported)
+        self._down: dict[str, str] = {}          # upstream node reported down -> why
+        self._watched: set[str] = set()
         self._health_subs: list = []
 
     def prepare_node(self, spec: NodeSpec, on_exit: Callable[[NodeThread], None] | None = None) -> NodeThread:
@@ -80,7 +81,7 @@ class NodeGroup:
         if self.heartbeats:
             upstream = self.graph.upstream(spec.name)
             self._watch_health(upstream)
-            io._upstream_down = lambda: {n: why for n, (why, _) in list(self._down.items()) if n in upstream}
+            io._upstream_down = lambda: {n: why for n, why in list(self._down.items()) if n in upstream}
         thread = NodeThread(node, io, on_exit=on_exit)
         with self._lock:
             old = self.threads.get(spec.name)
@@ -127,9 +128,10 @@ class NodeGroup:
 
     def _watch_health(self, nodes: set[str]) -> None:
         """Follow the supervisor's reports on ``nodes``: down on a report, up on their next heartbeat."""
-        new = nodes - set().union(*[w for w, _ in self._health_subs]) if self._health_subs else set(nodes)
+        new = set(nodes) - self._watched
         if not new:
             return
+        self._watched |= new
         session = self.bus.session
 
         def on_health(sample) -> None:
@@ -138,8 +140,8 @@ class NodeGroup:
                 name = str(report["node"])
             except (ValueError, KeyError, TypeError):
                 return
-            if name in nodes and report.get("alive") is False:
-                self._down[name] = (str(report.get("reason", "reported dead")), time.monotonic())
+            if name in new and report.get("alive") is False:
+                self._down[name] = str(report.get("reason", "reported dead"))
 
         def on_heartbeat(sample) -> None:
             name = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -147,7 +149,7 @@ class NodeGroup:
 
         subs = [session.declare_subscriber(f"{self.graph.health_key}/{n}", on_health) for n in new]
         subs += [session.declare_subscriber(f"{self.graph.heartbeat_key}/{n}", on_heartbeat) for n in new]
-        self._health_subs.append((new, subs))
+        self._health_subs.extend(subs)
 
     def start_node(self, spec: NodeSpec, on_exit: Callable[[NodeThread], None] | None = None) -> NodeThread:
         thread = self.prepare_node(spec, on_exit)
@@ -187,12 +189,11 @@ class NodeGroup:
         self.publish_stats()
         for t in threads:
             t.io.close()
-        for _, subs in self._health_subs:
-            for sub in subs:
-                try:
-                    sub.undeclare()
-                except Exception:
-                    pass
+        for sub in self._health_subs:
+            try:
+                sub.undeclare()
+            except Exception:
+                pass
         for pub in self._heartbeat_pubs.values():
             try:
                 pub.undeclare()

@@ -8,8 +8,9 @@
   (a :class:`FatalNodeError`, a bad parameter) is not restarted: the whole graph
   stops and :class:`GraphFatalError` carries its one line.
 - Liveness: every node process publishes a heartbeat per node (``<prefix>/_hb/<node>``,
-  every ``[graph] heartbeat_s``). A process whose nodes send none for ``hang_periods``
-  periods (SIGSTOPped, wedged, or a node stuck in one call for a minute) is hung: it is
+  every ``[graph] heartbeat_s``). A process none of whose nodes beats for ``hang_periods``
+  periods (SIGSTOPped, wedged, or its only node stuck in one call for
+  ``_group.STALL_TIMEOUT_S``) is hung: it is
   killed (SIGKILL) and restarted like a crashed one. Every death or hang is reported on
   ``<prefix>/_health/<node>`` (``{"node", "alive": false, "reason"}``) as soon as it is
   seen, so nodes downstream (the robot) can stop without waiting for their own timeouts.
