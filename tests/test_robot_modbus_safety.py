@@ -204,3 +204,22 @@ def test_controller_owned_registers_are_read_only_and_a_stale_magic_cannot_lock_
 def test_driver_refuses_a_watchdog_that_is_off():
     with pytest.raises(ValueError, match="watchdog_ms"):
         TrioModbusController("127.0.0.1", 1, watchdog_ms=0)
+
+
+def test_the_basic_program_holds_the_same_box_watchdog_and_ack_codes_as_the_emulator():
+    """What runs on a real Trio must refuse what the simulator refuses (checked by reading its text)."""
+    import re
+
+    from weldseam.robot.trio import basic_program
+
+    text = basic_program()
+    const = {m.group(1): float(m.group(2)) for m in re.finditer(r"^(\w+) = (-?[\d.]+)", text, re.M)}
+    assert [const[k] for k in ("xmin", "ymin", "zmin")] == [v * 1000 for v in BOX_LO]
+    assert [const[k] for k in ("xmax", "ymax", "zmax")] == [v * 1000 for v in BOX_HI]
+    assert (const["wddef"], const["wdmin"], const["wdmax"]) == (R.WATCHDOG_DEFAULT_MS, R.WATCHDOG_MIN_MS,
+                                                                R.WATCHDOG_MAX_MS)
+    assert const["vmax"] == 500
+    for code in (R.ACK_OUTSIDE_BOX, R.ACK_TOO_FAST, R.ACK_NO_HEARTBEAT):
+        assert f"code = {code}" in text
+    # the handshake compares with the program's own ACK_SEQ, never the register a client can write
+    assert "seq = ackseq + 1" in text and "VR(vb + 20) + 1" not in text
