@@ -45,10 +45,14 @@ class NodeGroup:
     """Start, watch and stop a set of nodes over one bus; report their stats periodically."""
 
     def __init__(self, graph: GraphSpec, bus, stats_sink: StatsSink | None = None, *,
-                 stats_period_s: float = 1.0, instance: str | None = None, heartbeats: bool = False):
+                 stats_period_s: float = 1.0, instance: str | None = None, heartbeats: bool = False,
+                 heartbeat_fd: int | None = None):
         """``heartbeats``: publish each node's heartbeat on ``<prefix>/_hb/<node>`` every
         ``graph.heartbeat_s`` and follow the supervisor's health reports of upstream nodes
-        (a node process does; in-process runs have no one to restart a hung thread)."""
+        (a node process does; in-process runs have no one to restart a hung thread).
+        ``heartbeat_fd``: a pipe to the supervisor that gets one byte per period while the
+        nodes make progress; it, not Zenoh, tells the supervisor this process is alive, so
+        a lost link (a router restart) is never mistaken for a hung process."""
         self.graph = graph
         self.bus = bus
         self.stats_sink = stats_sink
@@ -60,6 +64,7 @@ class NodeGroup:
         self._stats_thread = threading.Thread(target=self._stats_loop, name="stats", daemon=True)
         self._instances: dict[str, str] = {}
         self.heartbeats = heartbeats and hasattr(bus, "session")
+        self.heartbeat_fd = heartbeat_fd
         self._heartbeat_thread = threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True)
         self._heartbeat_pubs: dict[str, object] = {}
         self._down: dict[str, str] = {}          # upstream node reported down -> why
@@ -113,9 +118,11 @@ class NodeGroup:
             with self._lock:
                 items = [(name, t, self._instances[name]) for name, t in self.threads.items()]
             now = time.monotonic()
+            beating = False
             for name, thread, instance in items:
                 if not thread.is_alive() or now - thread.io.last_progress > STALL_TIMEOUT_S:
                     continue
+                beating = True
                 pub = self._heartbeat_pubs.get(name)
                 if pub is None:
                     pub = self._heartbeat_pubs[name] = self.bus.session.declare_publisher(
@@ -125,6 +132,13 @@ class NodeGroup:
                     pub.put(json.dumps({"node": name, "instance": instance, "pid": os.getpid()}).encode())
                 except Exception:
                     pass
+            if beating and self.heartbeat_fd is not None:
+                try:
+                    os.write(self.heartbeat_fd, b".")
+                except BlockingIOError:
+                    pass                    # the supervisor has not read for a while: it still sees beats
+                except OSError:
+                    self.heartbeat_fd = None   # the supervisor is gone; PDEATHSIG ends us
 
     def _watch_health(self, nodes: set[str]) -> None:
         """Follow the supervisor's reports on ``nodes``: down on a report, up on their next heartbeat."""

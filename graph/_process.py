@@ -116,7 +116,9 @@ def main(argv: list[str] | None = None) -> int:
         _fatal(str(exc))
         return 2
     exited = threading.Event()
-    group = NodeGroup(graph, bus, zenoh_stats_sink(bus, graph), heartbeats=True)
+    fd = os.environ.get("WELDSEAM_HEARTBEAT_FD")
+    group = NodeGroup(graph, bus, zenoh_stats_sink(bus, graph), heartbeats=True,
+                      heartbeat_fd=int(fd) if fd and fd.isdigit() else None)
     rc = 0
     try:
         threads = []

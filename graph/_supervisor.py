@@ -8,7 +8,9 @@
   (a :class:`FatalNodeError`, a bad parameter) is not restarted: the whole graph
   stops and :class:`GraphFatalError` carries its one line.
 - Liveness: every node process publishes a heartbeat per node (``<prefix>/_hb/<node>``,
-  every ``[graph] heartbeat_s``). A process none of whose nodes beats for ``hang_periods``
+  every ``[graph] heartbeat_s``) and writes one byte per period into a pipe to the
+  supervisor (not over Zenoh: a router restart must not look like a hang). A process
+  that writes none for ``hang_periods``
   periods (SIGSTOPped, wedged, or its only node stuck in one call for
   ``_group.STALL_TIMEOUT_S``) is hung: it is
   killed (SIGKILL) and restarted like a crashed one. Every death or hang is reported on
@@ -73,6 +75,8 @@ class _Unit:
     finished: bool = False
     fatal_file: str = ""
     hung: bool = False
+    beat_fd: int | None = None        # read end of the child's heartbeat pipe
+    last_beat: float = 0.0
     extra: dict = field(default_factory=dict)
 
     @property
@@ -107,8 +111,6 @@ class Supervisor:
         self._ready_pending: set[str] = set()
         self._ready_seen: set[str] = set()
         self._barrier_open = False
-        self._beats: dict[str, float] = {}        # node -> monotonic time of its last heartbeat
-        self._hb_sub = None
 
     def log(self, text: str) -> None:
         self._log(text)
@@ -195,11 +197,6 @@ class Supervisor:
 
             self._ready_sub = self._bus.session.declare_subscriber(self._ctl("ready", "*"), on_ready)
 
-            def on_heartbeat(sample) -> None:
-                self._beats[str(sample.key_expr).rsplit("/", 1)[-1]] = time.monotonic()
-
-            self._hb_sub = self._bus.session.declare_subscriber(f"{self.graph.heartbeat_key}/*", on_heartbeat)
-
     def _ctl(self, what: str, process: str) -> str:
         return f"{self.graph.prefix}/_ctl/{what}/{self.host or '-'}/{process}"
 
@@ -222,7 +219,7 @@ class Supervisor:
                 self._bus.session.put(self._ctl("go", name), b"")
 
     def _close_session(self) -> None:
-        for sub in (self._stats_sub, getattr(self, "_ready_sub", None), self._hb_sub):
+        for sub in (self._stats_sub, getattr(self, "_ready_sub", None)):
             if sub is not None:
                 try:
                     sub.undeclare()
@@ -284,12 +281,18 @@ class Supervisor:
 
     def _check_hung(self, unit: _Unit, now: float) -> None:
         """SIGKILL a process whose nodes all stopped beating; _tend then restarts it like a crash."""
-        if self.inproc or unit.hung or unit.proc is None:
+        if self.inproc or unit.hung or unit.proc is None or unit.beat_fd is None:
             return
-        beats = [self._beats[n] for n in unit.node_names if self._beats.get(n, 0.0) > unit.started]
-        if not beats:
+        try:
+            while os.read(unit.beat_fd, 4096):
+                unit.last_beat = now
+        except BlockingIOError:
+            pass
+        except OSError:
+            return
+        if unit.last_beat <= unit.started:
             return                      # not beating yet (starting up): a crash is still noticed
-        silent = now - max(beats)
+        silent = now - unit.last_beat
         if silent > self.graph.heartbeat_s * self.graph.hang_periods:
             unit.hung = True
             self.log(f"process {unit.name!r} ({', '.join(unit.node_names)}) hung: no heartbeat for "
@@ -299,6 +302,15 @@ class Supervisor:
                 unit.proc.kill()
             except ProcessLookupError:
                 pass
+
+    @staticmethod
+    def _close_beat_pipe(unit: _Unit) -> None:
+        if unit.beat_fd is not None:
+            try:
+                os.close(unit.beat_fd)
+            except OSError:
+                pass
+            unit.beat_fd = None
 
     def _report_down(self, unit: _Unit, reason: str) -> None:
         if self.inproc or self._bus is None or unit.extra.get("reported_down") == unit.started:
@@ -331,8 +343,17 @@ class Supervisor:
             cmd += ["--connect", ep]
         for ep in self._child_listen:
             cmd += ["--listen", ep]
-        env = dict(os.environ, WELDSEAM_FATAL_FILE=unit.fatal_file, WELDSEAM_SUPERVISOR_PID=str(os.getpid()))
-        unit.proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL)
+        self._close_beat_pipe(unit)
+        beat_r, beat_w = os.pipe()
+        os.set_blocking(beat_r, False)
+        os.set_blocking(beat_w, False)
+        unit.beat_fd, unit.last_beat = beat_r, 0.0
+        env = dict(os.environ, WELDSEAM_FATAL_FILE=unit.fatal_file, WELDSEAM_SUPERVISOR_PID=str(os.getpid()),
+                   WELDSEAM_HEARTBEAT_FD=str(beat_w))
+        try:
+            unit.proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, pass_fds=(beat_w,))
+        finally:
+            os.close(beat_w)
         self.log(f"started process {unit.name!r} (pid {unit.proc.pid}): {', '.join(unit.node_names)}")
 
     def _start_thread(self, unit: _Unit) -> None:
@@ -405,5 +426,7 @@ class Supervisor:
                 self.log(f"process {u.name!r} ignored SIGTERM for {STOP_GRACE_S:g} s: SIGKILL")
                 u.proc.kill()
                 u.proc.wait()
+        for u in units:
+            self._close_beat_pipe(u)
         # Let the final stats reports (sent as each child stops) arrive.
         time.sleep(0.2)

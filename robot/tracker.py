@@ -63,6 +63,15 @@ class SafetyError(ControllerError):
     """A plan or target violates the configured workspace or motion limits."""
 
 
+#: allowed values of the numeric parameters (SI units); docs/robot.md lists them
+_RANGES = {
+    "speed": (1e-4, 0.5), "rapid_speed": (1e-4, 0.5), "approach_speed": (1e-4, 0.5), "max_speed": (1e-4, 0.5),
+    "max_accel": (0.01, 20.0), "approach": (0.0, 0.3), "retreat": (0.0, 0.3), "segment": (1e-4, 0.05),
+    "horizon": (0.01, 10.0), "velocity_window": (2, 100), "smooth": (0.0, 0.1),
+    "seam_timeout": (0.01, 30.0), "controller_timeout": (0.01, 30.0),
+}
+
+
 @dataclass(frozen=True)
 class TrackerParams:
     """Parameters of a trace (SI units; defaults in brackets).
@@ -113,6 +122,10 @@ class TrackerParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be > 0, got {v!r}")
+        for name, (lo, hi) in _RANGES.items():
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi:
+                raise ValueError(f"{name} = {v!r} is outside its range {lo:g}..{hi:g}")
         if max(self.speed, self.rapid_speed, self.approach_speed) > self.max_speed:
             raise ValueError("speed, rapid_speed and approach_speed must not exceed max_speed")
         if np.any(np.asarray(self.workspace_lo) >= np.asarray(self.workspace_hi)):

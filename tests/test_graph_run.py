@@ -199,6 +199,9 @@ def test_a_slow_consumer_sees_the_latest_frames_not_a_growing_queue(local_cell):
 
 
 def test_a_fatal_configuration_error_stops_the_graph_with_one_line(tmp_path):
+    # a model file that exists and is JSON passes the load-time check; what is in it is
+    # only found when the node process builds the node
+    (tmp_path / "model.json").write_text("{}")
     graph = tmp_path / "g.toml"
     graph.write_text(f"""
 [graph]
@@ -207,18 +210,19 @@ prefix = "{unique_prefix('fatal')}"
 [[nodes]]
 name = "camera"
 node = "synthetic_source"
-params = {{ payload = "hologram" }}
 
 [[nodes]]
-name = "sink"
-node = "sink"
-inputs.in = "camera/frame"
+name = "calib"
+node = "calib_transform"
+params = {{ model = "$(dirname)/model.json" }}
+inputs.seam = "camera/frame"
 """)
     run = weldseam_graph("run", graph, "--duration", "30", "--quiet")
     rc = run.wait(60)
     errors = [line for line in run.err if line.startswith("error:")]
     assert rc == 1
-    assert errors == ["error: node 'camera': payload 'hologram' unknown (choose from depth, cloud, small)"]
+    assert errors == [f"error: node 'calib': calib_transform: no valid calibration model: {tmp_path}/model.json: "
+                      "not a calibration model (format None, expected 'weldseam/calib-model')"]
     assert not any("restarting in" in line for line in run.err)
     assert not any(pid_alive(p) for p in run.child_pids())
 
