@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import zipfile
+import zlib
 
 import numpy as np
 
@@ -24,8 +25,10 @@ def read_npz(path: str | os.PathLike) -> Frame:
             arrays = {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise InputError("No such file or directory", path) from None
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise InputError(f"not a readable .npz file ({exc})", path) from None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, NotImplementedError, RuntimeError, KeyError,
+            zlib.error) as exc:
+        # damaged zip members: unknown compression flags, encryption, bad deflate streams
+        raise InputError(f"not a readable .npz file ({type(exc).__name__}: {exc})", path) from None
     intr = None
     if "intrinsics" in arrays:
         k = arrays["intrinsics"]

@@ -132,8 +132,14 @@ def test_ply_reader(data, capsys):
 
 _dtype = st.sampled_from(["f4", "f8", "i4", "u1", "b1", "U3", "c8"])
 _shape = st.lists(st.integers(0, 5), min_size=0, max_size=3).map(tuple)
-_array = st.builds(lambda dt, shape, fill: np.full(shape, fill, dtype=np.float64).astype(dt)
-                   if dt[0] != "U" else np.full(shape, "ab", dtype=dt),
+def _filled(dt: str, shape: tuple, fill: float) -> np.ndarray:
+    if dt[0] == "U":
+        return np.full(shape, "ab", dtype=dt)
+    with np.errstate(invalid="ignore"):          # NaN into an integer array: whatever it becomes
+        return np.full(shape, fill, dtype=np.float64).astype(dt)
+
+
+_array = st.builds(_filled,
                    _dtype, _shape, st.floats(allow_nan=True, allow_infinity=True, width=32))
 _npz_arrays = st.dictionaries(st.sampled_from(["points", "depth", "intrinsics", "colors", "stamp", "seq",
                                                "frame_id", "other"]), _array, max_size=5)
