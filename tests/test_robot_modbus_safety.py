@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from weldseam.robot import ControllerFault, ReachabilityError
+from weldseam.robot import ReachabilityError
 from weldseam.robot.modbus_surface import ModbusSurface
 from weldseam.robot.trio import TrioModbusController
 from weldseam.robot.trio import registers as R
