@@ -18,15 +18,30 @@ from pathlib import Path
 from typing import Any
 
 from weldseam.errors import InputError
-from weldseam.graph._node import InputSpec, Node, OutputSpec
+from weldseam.graph._node import FatalNodeError, InputSpec, Node, OutputSpec
 from weldseam.graph._qos import QOS
 from weldseam.graph._tomlpos import key_lines, line_of
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]*$")
 _MODES = ("peer", "client", "router")
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream|unixpipe|serial|vsock)/.+")
+# IP transports need host:port (an IPv6 host in brackets); then optional ?metadata / #config
+_IP_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})([?#].*)?$")
 
-_GRAPH_KEYS = {"name", "prefix", "stats_period_s", "report"}
+
+def endpoint_problem(endpoint: str) -> str | None:
+    """Why ``endpoint`` is not a usable Zenoh endpoint, or None."""
+    if not _ENDPOINT.match(endpoint):
+        return f"bad zenoh endpoint {endpoint!r} (expected <protocol>/<address>, e.g. tcp/10.0.0.2:7447)"
+    if endpoint.split("/", 1)[0] in ("tcp", "udp", "tls", "quic", "ws"):
+        m = _IP_ENDPOINT.match(endpoint)
+        if not m:
+            return f"bad zenoh endpoint {endpoint!r}: needs <host>:<port>, e.g. tcp/10.0.0.2:7447"
+        if not 0 <= int(m.group(3)) <= 65535:
+            return f"bad zenoh endpoint {endpoint!r}: port {m.group(3)} is not 0..65535"
+    return None
+
+_GRAPH_KEYS = {"name", "prefix", "stats_period_s", "report", "heartbeat_s", "hang_periods"}
 _REPORT_KEYS = {"end_to_end", "seams", "commands", "tracking"}
 _ZENOH_KEYS = {"mode", "connect", "listen", "shm", "shm_pool_mb", "multicast_scouting", "lease_ms",
                "config", "user", "password", "password_file", "dictionary_file", "root_ca", "cert", "key",
@@ -86,6 +101,8 @@ class GraphSpec:
     zenoh: ZenohSettings
     hosts: dict[str, ZenohSettings]
     nodes: dict[str, NodeSpec]
+    heartbeat_s: float = 0.1
+    hang_periods: int = 10
 
     def zenoh_for(self, host: str | None) -> ZenohSettings:
         return self.hosts.get(host, self.zenoh) if host else self.zenoh
@@ -105,6 +122,33 @@ class GraphSpec:
     @property
     def stats_key(self) -> str:
         return f"{self.prefix}/_stats"
+
+    @property
+    def heartbeat_key(self) -> str:
+        return f"{self.prefix}/_hb"
+
+    @property
+    def health_key(self) -> str:
+        return f"{self.prefix}/_health"
+
+    def producers(self, name: str) -> set[str]:
+        """Nodes that publish on a key one of ``name``'s inputs subscribes to."""
+        from weldseam.graph._bus import key_matches
+
+        keys = [i.key for i in self.nodes[name].inputs.values()]
+        return {other.name for other in self.nodes.values() if other.name != name
+                and any(key_matches(k, o.key) or key_matches(o.key, k) for k in keys for o in other.outputs.values())}
+
+    def upstream(self, name: str) -> set[str]:
+        """Every node whose data reaches ``name`` (producers, their producers, ...)."""
+        seen: set[str] = set()
+        todo = [name]
+        while todo:
+            for p in self.producers(todo.pop()):
+                if p not in seen and p != name:
+                    seen.add(p)
+                    todo.append(p)
+        return seen
 
 
 class _Ctx:
@@ -228,8 +272,9 @@ def _zenoh(ctx: _Ctx, table: Any, where: tuple, base: ZenohSettings) -> ZenohSet
             if not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
                 raise ctx.error(at, f"zenoh {key} must be a list of endpoints like \"tcp/127.0.0.1:7447\"")
             for v in value:
-                if not _ENDPOINT.match(v):
-                    raise ctx.error(at, f"bad zenoh endpoint {v!r} (expected <protocol>/<address>, e.g. tcp/10.0.0.2:7447)")
+                problem = endpoint_problem(v)
+                if problem:
+                    raise ctx.error(at, problem)
             value = tuple(value)
         elif key in ("shm", "multicast_scouting", "mtls"):
             if not isinstance(value, bool):
@@ -288,6 +333,12 @@ def parse_graph(doc: dict[str, Any], ctx: _Ctx) -> GraphSpec:
     period = graph.get("stats_period_s", 2.0)
     if not isinstance(period, (int, float)) or isinstance(period, bool) or period <= 0:
         raise ctx.error(("graph", "stats_period_s"), "stats_period_s must be a positive number of seconds")
+    heartbeat_s = graph.get("heartbeat_s", 0.1)
+    if not isinstance(heartbeat_s, (int, float)) or isinstance(heartbeat_s, bool) or not 0.01 <= heartbeat_s <= 10:
+        raise ctx.error(("graph", "heartbeat_s"), "heartbeat_s must be 0.01..10 seconds")
+    hang_periods = graph.get("hang_periods", 10)
+    if not isinstance(hang_periods, int) or isinstance(hang_periods, bool) or not 2 <= hang_periods <= 1000:
+        raise ctx.error(("graph", "hang_periods"), "hang_periods must be an integer 2..1000")
 
     zenoh_settings = _zenoh(ctx, doc.get("zenoh", {}), ("zenoh",), ZenohSettings())
     hosts_doc = doc.get("hosts", {})
@@ -427,6 +478,10 @@ def parse_graph(doc: dict[str, Any], ctx: _Ctx) -> GraphSpec:
         problem = _param_problem(cls, params)
         if problem:
             raise ctx.error(where + ("params",), f"node {nname!r}: {problem}")
+        try:
+            cls.check_params(dict(params))
+        except (FatalNodeError, InputError, ValueError, TypeError) as exc:
+            raise ctx.error(where + ("params",) if "params" in table else where, f"node {nname!r}: {exc}") from None
         host = table.get("host")
         if host is not None and (not isinstance(host, str) or (hosts and host not in hosts)):
             raise ctx.error(where + ("host",), f"node {nname!r}: host {host!r} is not listed under [hosts] "
@@ -439,6 +494,8 @@ def parse_graph(doc: dict[str, Any], ctx: _Ctx) -> GraphSpec:
             raise ctx.error(where + ("restart",), "restart must be true or false")
         nodes[nname] = NodeSpec(nname, spec, cls, dict(params), ins, outputs_by_node[nname], host, process,
                                 restart, ctx.line(where))
+
+    _check_acyclic(ctx, nodes, raw)
 
     hosts_of_process: dict[str, set] = {}
     for n in nodes.values():
@@ -461,7 +518,47 @@ def parse_graph(doc: dict[str, Any], ctx: _Ctx) -> GraphSpec:
             raise ctx.error(at, f"report {key}: no node {rnode!r}")
         if key != "tracking" and rport not in nodes[rnode].outputs:
             raise ctx.error(at, f"report {key}: node {rnode!r} has no output {rport!r}")
-    return GraphSpec(ctx.path, name, prefix, float(period), dict(report), zenoh_settings, hosts, nodes)
+    return GraphSpec(ctx.path, name, prefix, float(period), dict(report), zenoh_settings, hosts, nodes,
+                     float(heartbeat_s), int(hang_periods))
+
+
+def _check_acyclic(ctx: _Ctx, nodes: dict[str, NodeSpec], raw: list) -> None:
+    """A node fed by its own output, or a ring of nodes feeding each other, never settles
+    (every message makes more): refuse them, naming the input that closes the loop."""
+    where_of = {table["name"]: where for where, table, _, _ in raw}
+
+    def feeding(name: str, port: str) -> list[str]:
+        key = nodes[name].inputs[port].key
+        return [o.name for o in nodes.values()
+                if any(_intersects(key, out.key) or _intersects(out.key, key) for out in o.outputs.values())]
+
+    for name, spec in nodes.items():
+        for port in spec.inputs:
+            if name in feeding(name, port):
+                raise ctx.error(where_of[name] + ("inputs", port),
+                                f"input {port!r} of node {name!r} is fed by its own output (a self-loop)")
+    state: dict[str, int] = {}          # 1 on the current path, 2 done
+    path: list[tuple[str, str]] = []
+
+    def visit(name: str) -> None:
+        state[name] = 1
+        for port in nodes[name].inputs:
+            for src in feeding(name, port):
+                path.append((name, port))
+                if state.get(src) == 1:
+                    ring = [n for n, _ in path[[n for n, _ in path].index(src):]] if src in [n for n, _ in path] \
+                        else [name]
+                    loop = " <- ".join(ring + [src])
+                    raise ctx.error(where_of[name] + ("inputs", port),
+                                    f"the graph has a cycle: {loop} (input {port!r} of node {name!r} closes it)")
+                if state.get(src) != 2:
+                    visit(src)
+                path.pop()
+        state[name] = 2
+
+    for name in nodes:
+        if name not in state:
+            visit(name)
 
 
 def _intersects(a: str, b: str) -> bool:

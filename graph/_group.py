@@ -16,6 +16,10 @@ from weldseam.graph._thread import NodeThread
 
 StatsSink = Callable[[str, dict], None]
 
+#: a node thread that has not called into its io (recv, send, wait) for this long stops its
+#: heartbeat, so the supervisor treats it as hung; generous, as a first frame may compile kernels
+STALL_TIMEOUT_S = 60.0
+
 
 class NodeStartError(Exception):
     """A node's constructor failed; ``fatal`` says whether a restart could help."""
@@ -41,7 +45,14 @@ class NodeGroup:
     """Start, watch and stop a set of nodes over one bus; report their stats periodically."""
 
     def __init__(self, graph: GraphSpec, bus, stats_sink: StatsSink | None = None, *,
-                 stats_period_s: float = 1.0, instance: str | None = None):
+                 stats_period_s: float = 1.0, instance: str | None = None, heartbeats: bool = False,
+                 heartbeat_fd: int | None = None):
+        """``heartbeats``: publish each node's heartbeat on ``<prefix>/_hb/<node>`` every
+        ``graph.heartbeat_s`` and follow the supervisor's health reports of upstream nodes
+        (a node process does; in-process runs have no one to restart a hung thread).
+        ``heartbeat_fd``: a pipe to the supervisor that gets one byte per period while the
+        nodes make progress; it, not Zenoh, tells the supervisor this process is alive, so
+        a lost link (a router restart) is never mistaken for a hung process."""
         self.graph = graph
         self.bus = bus
         self.stats_sink = stats_sink
@@ -52,6 +63,13 @@ class NodeGroup:
         self._stop = threading.Event()
         self._stats_thread = threading.Thread(target=self._stats_loop, name="stats", daemon=True)
         self._instances: dict[str, str] = {}
+        self.heartbeats = heartbeats and hasattr(bus, "session")
+        self.heartbeat_fd = heartbeat_fd
+        self._heartbeat_thread = threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True)
+        self._heartbeat_pubs: dict[str, object] = {}
+        self._down: dict[str, str] = {}          # upstream node reported down -> why
+        self._watched: set[str] = set()
+        self._health_subs: list = []
 
     def prepare_node(self, spec: NodeSpec, on_exit: Callable[[NodeThread], None] | None = None) -> NodeThread:
         """Construct the node and its NodeIO (subscriptions declared); the thread is not started."""
@@ -65,6 +83,10 @@ class NodeGroup:
             raise NodeStartError(spec.name, text if fatal else f"{type(exc).__name__}: {text}", fatal,
                                  traceback.format_exc()) from None
         io = NodeIO(spec.name, node, self.bus, spec.inputs, spec.outputs, spec.params, log=make_logger(spec.name))
+        if self.heartbeats:
+            upstream = self.graph.upstream(spec.name)
+            self._watch_health(upstream)
+            io._upstream_down = lambda: {n: why for n, why in list(self._down.items()) if n in upstream}
         thread = NodeThread(node, io, on_exit=on_exit)
         with self._lock:
             old = self.threads.get(spec.name)
@@ -81,6 +103,67 @@ class NodeGroup:
                 self._stats_thread.start()
             except RuntimeError:
                 pass
+        if self.heartbeats and not self._heartbeat_thread.is_alive() and not self._stop.is_set():
+            try:
+                self._heartbeat_thread.start()
+            except RuntimeError:
+                pass
+
+    # -- liveness ------------------------------------------------------------------------
+    def _heartbeat_loop(self) -> None:
+        import zenoh
+
+        period = self.graph.heartbeat_s
+        while not self._stop.wait(period):
+            with self._lock:
+                items = [(name, t, self._instances[name]) for name, t in self.threads.items()]
+            now = time.monotonic()
+            beating = False
+            for name, thread, instance in items:
+                if not thread.is_alive() or now - thread.io.last_progress > STALL_TIMEOUT_S:
+                    continue
+                beating = True
+                pub = self._heartbeat_pubs.get(name)
+                if pub is None:
+                    pub = self._heartbeat_pubs[name] = self.bus.session.declare_publisher(
+                        f"{self.graph.heartbeat_key}/{name}", congestion_control=zenoh.CongestionControl.DROP,
+                        priority=zenoh.Priority.INTERACTIVE_HIGH, express=True)
+                try:
+                    pub.put(json.dumps({"node": name, "instance": instance, "pid": os.getpid()}).encode())
+                except Exception:
+                    pass
+            if beating and self.heartbeat_fd is not None:
+                try:
+                    os.write(self.heartbeat_fd, b".")
+                except BlockingIOError:
+                    pass                    # the supervisor has not read for a while: it still sees beats
+                except OSError:
+                    self.heartbeat_fd = None   # the supervisor is gone; PDEATHSIG ends us
+
+    def _watch_health(self, nodes: set[str]) -> None:
+        """Follow the supervisor's reports on ``nodes``: down on a report, up on their next heartbeat."""
+        new = set(nodes) - self._watched
+        if not new:
+            return
+        self._watched |= new
+        session = self.bus.session
+
+        def on_health(sample) -> None:
+            try:
+                report = json.loads(sample.payload.to_bytes())
+                name = str(report["node"])
+            except (ValueError, KeyError, TypeError):
+                return
+            if name in new and report.get("alive") is False:
+                self._down[name] = str(report.get("reason", "reported dead"))
+
+        def on_heartbeat(sample) -> None:
+            name = str(sample.key_expr).rsplit("/", 1)[-1]
+            self._down.pop(name, None)
+
+        subs = [session.declare_subscriber(f"{self.graph.health_key}/{n}", on_health) for n in new]
+        subs += [session.declare_subscriber(f"{self.graph.heartbeat_key}/{n}", on_heartbeat) for n in new]
+        self._health_subs.extend(subs)
 
     def start_node(self, spec: NodeSpec, on_exit: Callable[[NodeThread], None] | None = None) -> NodeThread:
         thread = self.prepare_node(spec, on_exit)
@@ -120,6 +203,16 @@ class NodeGroup:
         self.publish_stats()
         for t in threads:
             t.io.close()
+        for sub in self._health_subs:
+            try:
+                sub.undeclare()
+            except Exception:
+                pass
+        for pub in self._heartbeat_pubs.values():
+            try:
+                pub.undeclare()
+            except Exception:
+                pass
         return not any(t.is_alive() for t in threads)
 
 

@@ -7,6 +7,15 @@
   restart is logged and counted. A child that exits with :data:`EXIT_FATAL`
   (a :class:`FatalNodeError`, a bad parameter) is not restarted: the whole graph
   stops and :class:`GraphFatalError` carries its one line.
+- Liveness: every node process publishes a heartbeat per node (``<prefix>/_hb/<node>``,
+  every ``[graph] heartbeat_s``) and writes one byte per period into a pipe to the
+  supervisor (not over Zenoh: a router restart must not look like a hang). A process
+  that writes none for ``hang_periods``
+  periods (SIGSTOPped, wedged, or its only node stuck in one call for
+  ``_group.STALL_TIMEOUT_S``) is hung: it is
+  killed (SIGKILL) and restarted like a crashed one. Every death or hang is reported on
+  ``<prefix>/_health/<node>`` (``{"node", "alive": false, "reason"}``) as soon as it is
+  seen, so nodes downstream (the robot) can stop without waiting for their own timeouts.
 - SIGINT/SIGTERM (or ``duration``) stop the graph: children get SIGTERM, then
   SIGKILL after a grace period; children also die with the supervisor
   (PR_SET_PDEATHSIG), so nothing is left behind.
@@ -65,6 +74,9 @@ class _Unit:
     failures: int = 0
     finished: bool = False
     fatal_file: str = ""
+    hung: bool = False
+    beat_fd: int | None = None        # read end of the child's heartbeat pipe
+    last_beat: float = 0.0
     extra: dict = field(default_factory=dict)
 
     @property
@@ -237,9 +249,13 @@ class Supervisor:
         if rc is None:
             if unit.failures and now - unit.started > STABLE_AFTER_S:
                 unit.failures = 0
+            self._check_hung(unit, now)
             return
         names = ", ".join(unit.node_names)
         what = "node" if self.inproc else "process"
+        if rc != 0:
+            how = "hung" if unit.hung else (f"signal {-rc}" if rc < 0 else f"exit status {rc}")
+            self._report_down(unit, f"process {unit.name!r} {'hung' if unit.hung else 'died'} ({how})")
         if rc == 0:
             self.log(f"{what} {unit.name!r} ({names}) finished")
             unit.finished = True
@@ -250,7 +266,8 @@ class Supervisor:
             self.log(f"fatal: {reason} (not restarting; stopping the graph)")
             unit.finished = True
             return
-        how = f"signal {-rc}" if rc < 0 else f"exit status {rc}"
+        how = "hung: no heartbeat, killed" if unit.hung else (f"signal {-rc}" if rc < 0 else f"exit status {rc}")
+        unit.hung = False
         if not unit.restart:
             self.log(f"{what} {unit.name!r} ({names}) died ({how}); restart = false, leaving it down")
             unit.finished = True
@@ -261,6 +278,54 @@ class Supervisor:
         self.stats.restarted(unit.node_names)
         self.log(f"{what} {unit.name!r} ({names}) died ({how}); restarting in {delay:.1f} s "
                  f"(restart #{self.stats.nodes[unit.node_names[0]].restarts})")
+
+    def _check_hung(self, unit: _Unit, now: float) -> None:
+        """SIGKILL a process whose nodes all stopped beating; _tend then restarts it like a crash."""
+        if self.inproc or unit.hung or unit.proc is None or unit.beat_fd is None:
+            return
+        try:
+            while os.read(unit.beat_fd, 4096):
+                unit.last_beat = now
+        except BlockingIOError:
+            pass
+        except OSError:
+            return
+        if unit.last_beat <= unit.started:
+            return                      # not beating yet (starting up): a crash is still noticed
+        silent = now - unit.last_beat
+        if silent > self.graph.heartbeat_s * self.graph.hang_periods:
+            unit.hung = True
+            self.log(f"process {unit.name!r} ({', '.join(unit.node_names)}) hung: no heartbeat for "
+                     f"{silent:.2f} s; killing it")
+            self._report_down(unit, f"process {unit.name!r} hung (no heartbeat for {silent:.2f} s)")
+            try:
+                unit.proc.kill()
+            except ProcessLookupError:
+                pass
+
+    @staticmethod
+    def _close_beat_pipe(unit: _Unit) -> None:
+        if unit.beat_fd is not None:
+            try:
+                os.close(unit.beat_fd)
+            except OSError:
+                pass
+            unit.beat_fd = None
+
+    def _report_down(self, unit: _Unit, reason: str) -> None:
+        if self.inproc or self._bus is None or unit.extra.get("reported_down") == unit.started:
+            return
+        unit.extra["reported_down"] = unit.started
+        import zenoh
+
+        for name in unit.node_names:
+            try:
+                self._bus.session.put(f"{self.graph.health_key}/{name}",
+                                      json.dumps({"node": name, "alive": False, "reason": reason}).encode(),
+                                      congestion_control=zenoh.CongestionControl.BLOCK,
+                                      priority=zenoh.Priority.INTERACTIVE_HIGH)
+            except Exception as exc:  # the report is an early warning; the robot's timeouts still hold
+                self.log(f"could not report {name!r} down: {exc}")
 
     def _start(self, unit: _Unit) -> None:
         unit.next_start = None
@@ -278,8 +343,17 @@ class Supervisor:
             cmd += ["--connect", ep]
         for ep in self._child_listen:
             cmd += ["--listen", ep]
-        env = dict(os.environ, WELDSEAM_FATAL_FILE=unit.fatal_file, WELDSEAM_SUPERVISOR_PID=str(os.getpid()))
-        unit.proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL)
+        self._close_beat_pipe(unit)
+        beat_r, beat_w = os.pipe()
+        os.set_blocking(beat_r, False)
+        os.set_blocking(beat_w, False)
+        unit.beat_fd, unit.last_beat = beat_r, 0.0
+        env = dict(os.environ, WELDSEAM_FATAL_FILE=unit.fatal_file, WELDSEAM_SUPERVISOR_PID=str(os.getpid()),
+                   WELDSEAM_HEARTBEAT_FD=str(beat_w))
+        try:
+            unit.proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, pass_fds=(beat_w,))
+        finally:
+            os.close(beat_w)
         self.log(f"started process {unit.name!r} (pid {unit.proc.pid}): {', '.join(unit.node_names)}")
 
     def _start_thread(self, unit: _Unit) -> None:
@@ -352,5 +426,7 @@ class Supervisor:
                 self.log(f"process {u.name!r} ignored SIGTERM for {STOP_GRACE_S:g} s: SIGKILL")
                 u.proc.kill()
                 u.proc.wait()
+        for u in units:
+            self._close_beat_pipe(u)
         # Let the final stats reports (sent as each child stops) arrive.
         time.sleep(0.2)

@@ -38,6 +38,17 @@ class RobotNode(Node):
     inputs = {"seam_robot": "reliable", "command": "reliable"}
     outputs = {"state": "latest", "command_out": "reliable"}
 
+    @classmethod
+    def check_params(cls, params):
+        node = cls(**params)            # validates torch, rates and every tracker parameter
+        from weldseam.errors import InputError
+        from weldseam.robot import open_controller
+
+        try:
+            open_controller(node.spec, **node.controller_options)     # built, not connected
+        except (InputError, TypeError, ValueError) as exc:
+            raise FatalNodeError(f"robot: controller {node.spec!r}: {exc}") from None
+
     def __init__(self, controller: str = "sim", controller_options: dict | None = None, tick_hz: float = 125.0,
                  state_hz: float = 50.0, torch: str = "seam", **params: Any):
         super().__init__(controller=controller, **params)
@@ -50,8 +61,8 @@ class RobotNode(Node):
             self.tracker_params = TrackerParams.from_dict(params)
         except (TypeError, ValueError) as exc:
             raise FatalNodeError(f"robot: {exc}") from None
-        if not (tick_hz > 0 and state_hz > 0):
-            raise FatalNodeError("robot: tick_hz and state_hz must be > 0")
+        if not all(isinstance(v, (int, float)) and 1 <= v <= 1000 for v in (tick_hz, state_hz)):
+            raise FatalNodeError(f"robot: tick_hz and state_hz must be 1..1000 Hz, got {tick_hz!r}, {state_hz!r}")
         self.spec = controller
         self.controller_options = dict(controller_options or {})
         self.tick_s = 1.0 / float(tick_hz)
@@ -75,11 +86,21 @@ class RobotNode(Node):
 
     def run(self, io: NodeIO) -> None:
         next_state = 0.0
+        phase = None
         while not io.stopping:
             got = io.recv(timeout=self.tick_s)
             if got is not None:
                 self._handle(*got, io)
+            down = io.upstream_down()
+            if down:
+                # the supervisor saw a node feeding us die or hang: stop now, not at seam_timeout
+                name, why = next(iter(down.items()))
+                self.tracker.on_source_lost(f"node {name!r} reported down: {why}")
             self.tracker.tick()
+            if self.tracker.phase != phase:
+                why = f": {self.tracker.fault}" if self.tracker.phase in ("held", "stopped") else ""
+                io.log(f"phase {phase or 'start'} -> {self.tracker.phase}{why}")
+                phase = self.tracker.phase
             self._publish_commands(io)
             now = time.monotonic()
             if now >= next_state:
@@ -123,11 +144,11 @@ class RobotNode(Node):
             "velocity": np.asarray(s["velocity"], dtype=np.float64),
         }
         meta = {k: s[k] for k in ("phase", "fault", "progress", "seq_done", "moving", "retargets", "traces_done",
-                                  "seams_used", "seams_refused", "controller_fault")}
+                                  "seams_used", "seams_refused", "controller_fault", "holds", "held_at_ns")}
         meta["progress"] = float(meta["progress"])
         io.send("state", Message("weldseam/robot_state", stamp=st.stamp if st is not None else 0,
                                  frame_id="robot_base", arrays=arrays, meta=meta))
-        io.report(robot={"phase": s["phase"], "fault": s["fault"], "retargets": s["retargets"],
+        io.report(robot={"phase": s["phase"], "fault": s["fault"], "retargets": s["retargets"], "holds": s["holds"],
                          "traces_done": s["traces_done"]})
 
     def stop(self) -> None:

@@ -26,8 +26,11 @@ path speed against ``max_speed`` and the path's implied acceleration against
 ``max_accel``; a violation refuses the whole plan (or stops a running trace)
 with a fault, nothing is clipped. Seams whose ``frame_id`` is not the robot
 base or whose calibration is marked invalid are refused. In tracking mode a
-seam stream that goes quiet for ``seam_timeout`` s stops the arm; so does a
-controller that does not answer for ``controller_timeout`` s. ``stop`` always
+seam stream that goes quiet for ``seam_timeout`` s, or a seam source reported
+dead (``on_source_lost``), stops the arm and *holds* it (phase "held"): nothing
+moves until a fresh seam arrives (captured after the last one used), which
+continues the trace from the arc length reached when it stopped. A controller that
+does not answer for ``controller_timeout`` s stops the trace. ``stop`` always
 works; after any fault only ``resume`` (or ``home``) moves the arm again.
 """
 
@@ -49,6 +52,7 @@ from weldseam.robot.controller import (
     ReachabilityError,
     Target,
 )
+from weldseam.robot.workspace import DEFAULT_WORKSPACE
 
 __all__ = ["SafetyError", "SeamTracker", "TrackerParams", "resample_path", "seam_shift"]
 
@@ -57,6 +61,15 @@ ROBOT_FRAME = "robot_base"
 
 class SafetyError(ControllerError):
     """A plan or target violates the configured workspace or motion limits."""
+
+
+#: allowed values of the numeric parameters (SI units); docs/robot.md lists them
+_RANGES = {
+    "speed": (1e-4, 0.5), "rapid_speed": (1e-4, 0.5), "approach_speed": (1e-4, 0.5), "max_speed": (1e-4, 0.5),
+    "max_accel": (0.01, 20.0), "approach": (0.0, 0.3), "retreat": (0.0, 0.3), "segment": (1e-4, 0.05),
+    "horizon": (0.01, 10.0), "velocity_window": (2, 100), "smooth": (0.0, 0.1),
+    "seam_timeout": (0.01, 30.0), "controller_timeout": (0.01, 30.0),
+}
 
 
 @dataclass(frozen=True)
@@ -93,8 +106,8 @@ class TrackerParams:
     smooth: float = 0.004
     seam_timeout: float = 0.5
     controller_timeout: float = 0.5
-    workspace_lo: tuple[float, float, float] = (0.15, -0.45, -0.10)
-    workspace_hi: tuple[float, float, float] = (0.80, 0.45, 0.50)
+    workspace_lo: tuple[float, float, float] = DEFAULT_WORKSPACE.lo
+    workspace_hi: tuple[float, float, float] = DEFAULT_WORKSPACE.hi
     max_speed: float = 0.25
     max_accel: float = 2.0
     tool_dir: tuple[float, float, float] = (0.0, 0.0, -1.0)
@@ -109,6 +122,10 @@ class TrackerParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be > 0, got {v!r}")
+        for name, (lo, hi) in _RANGES.items():
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi:
+                raise ValueError(f"{name} = {v!r} is outside its range {lo:g}..{hi:g}")
         if max(self.speed, self.rapid_speed, self.approach_speed) > self.max_speed:
             raise ValueError("speed, rapid_speed and approach_speed must not exceed max_speed")
         if np.any(np.asarray(self.workspace_lo) >= np.asarray(self.workspace_hi)):
@@ -258,6 +275,11 @@ class SeamTracker:
         self._state = None
         self._home: np.ndarray | None = None if params.home is None else np.asarray(params.home, float)
         self._trace_seam_stamp = 0
+        self.holds = 0
+        self.held_at = 0.0                       # clock time of the last hold (the stop sent)
+        self._held_phase: str | None = None      # the phase a hold interrupted
+        self._held_s: float | None = None        # arc length done when it stopped
+        self._held_after_ns = 0                  # only a seam captured after this ends the hold
 
     # ------------------------------------------------------------ inputs
     def on_seam(self, path, torch_dir=None, stamp_ns: int = 0, frame_id: str = ROBOT_FRAME,
@@ -270,6 +292,9 @@ class SeamTracker:
             self._note(reason)
             return False
         now = self.clock()
+        if self.phase == "held" and int(stamp_ns) <= self._held_after_ns:
+            self._note("seam captured before the hold: still holding")
+            return False
         path = np.asarray(path, dtype=np.float64)
         step = self.p.segment
         pts, s = resample_path(path, step, self.p.smooth)
@@ -286,7 +311,9 @@ class SeamTracker:
         self._last_seam_s = now
         self.seams_used += 1
         ready = self.p.mode == "trace" or not self.p.predict or len(self._history) >= 3
-        if self.phase == "idle" and self._armed and self.fault is None and ready:
+        if self.phase == "held":
+            self._resume_from_hold(now)
+        elif self.phase == "idle" and self._armed and self.fault is None and ready:
             self._start_trace(now)
         elif self.phase in ("descend", "trace") and self.p.mode == "track":
             if self._replan(now):
@@ -306,6 +333,11 @@ class SeamTracker:
         if p.ndim != 2 or p.shape[1] != 3 or len(p) < 2 or not np.all(np.isfinite(p)):
             return "seam path is not a finite (K>=2, 3) array"
         return None
+
+    def on_source_lost(self, reason: str) -> None:
+        """The seam source is gone (its node reported dead): hold now rather than at the timeout."""
+        if self.p.mode == "track" and self.phase in ("approach", "descend", "trace"):
+            self._hold(reason)
 
     def on_command(self, command: str) -> None:
         """stop | resume | home | start."""
@@ -501,18 +533,18 @@ class SeamTracker:
             self._state = st = self.ctrl.state()
             self._last_ctrl_ok = now
         except ControllerDisconnected as exc:
-            if self.phase not in ("idle", "stopped") and now - self._last_ctrl_ok > self.p.controller_timeout:
+            if self.phase not in ("idle", "stopped", "held") and now - self._last_ctrl_ok > self.p.controller_timeout:
                 self._fail(f"controller not answering for {now - self._last_ctrl_ok:.2f} s: {exc}")
-            elif self.phase not in ("idle", "stopped"):
+            elif self.phase not in ("idle", "stopped", "held"):
                 pass
             return
-        if st.fault and self.phase not in ("idle", "stopped"):
+        if st.fault and self.phase not in ("idle", "stopped", "held"):
             self._fail(f"controller fault: {st.fault}")
             return
         if self.phase in ("approach", "descend", "trace", "retreat"):
-            if (self.p.mode == "track" and self.phase in ("descend", "trace")
+            if (self.p.mode == "track" and self.phase in ("approach", "descend", "trace")
                     and now - self._last_seam_s > self.p.seam_timeout):
-                self._halt(f"no fresh seam for {now - self._last_seam_s:.2f} s (timeout {self.p.seam_timeout} s)")
+                self._hold(f"no fresh seam for {now - self._last_seam_s:.2f} s (timeout {self.p.seam_timeout} s)")
                 return
             self._feed(now, st)
         elif self.phase == "homing" and st.seq_done >= (self._sent_seqs[-1] if self._sent_seqs else 0):
@@ -595,6 +627,45 @@ class SeamTracker:
     def _fail(self, reason: str) -> None:
         self._halt(reason)
 
+    def _hold(self, reason: str) -> None:
+        """Stop on a lost seam stream; a fresh seam (not ``resume``) continues the trace."""
+        st = self._state
+        done = [item.s for seq, item in zip(self._sent_seqs, self._sent)
+                if st is not None and seq <= st.seq_done and item.s is not None]
+        self._held_phase = self.phase
+        self._held_s = max(done) if done else None
+        self._held_after_ns = self._seam.stamp_ns if self._seam is not None else 0
+        self._halt(reason)
+        self._armed = True
+        self.phase = "held"
+        self.holds += 1
+        self.held_at = self.clock()
+
+    def _resume_from_hold(self, now: float) -> None:
+        try:
+            self.ctrl.reset()
+            st = self._state = self.ctrl.state()
+        except ControllerError as exc:
+            self._note(f"cannot continue after the hold: {exc}")
+            return
+        self.fault = None
+        self.phase = "idle"
+        if self._held_phase == "approach" or st.fault:
+            self._start_trace(now)               # nothing of the seam done yet: plan it all again
+            return
+        plan = self._trace_plan(self._held_s, now, st.position)
+        try:
+            self._check(plan, st.position)
+        except SafetyError as exc:
+            self._halt(str(exc))
+            return
+        self._sent, self._sent_seqs = [], []
+        self._pending = plan
+        self._s_sent = self._held_s or 0.0
+        self._anchored = True
+        self.phase = "trace" if self._held_s is not None else "descend"
+        self._handover(self._seam.stamp_ns, "resume")
+
     def _clear_fault(self) -> None:
         if self.phase == "stopped" or self.fault:
             try:
@@ -631,5 +702,6 @@ class SeamTracker:
             "velocity": self._velocity.copy(), "seams_used": self.seams_used, "seams_refused": self.seams_refused,
             "retargets": self.retargets, "traces_done": self.traces_done,
             "seq_done": 0 if st is None else st.seq_done, "moving": False if st is None else st.moving,
+            "holds": self.holds, "held_at_ns": int(self.held_at * 1e9),
             "controller_fault": None if st is None else st.fault,
         }

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import statistics
 import time
+from pathlib import Path
 
 import pytest
 
@@ -152,24 +154,36 @@ params = {{ record = "{slow}", delay_s = 0.2 }}
         wait_until(lambda: sum(r["t_ns"] > killed_at for r in read_jsonl(rec)) >= 20, 60,
                    "the stream to resume after the restart")
         wait_until(lambda: len(read_jsonl(slow)) >= 10, 60, "the slow consumer")
+        # a hung process (SIGSTOP: alive, holding its sockets, doing nothing) is found and restarted too
+        pids = [int(m) for m in re.findall(r"started process 'relay' \(pid (\d+)\)", "\n".join(run.err))]
+        os.kill(pids[-1], signal.SIGSTOP)
+        stopped_at = time.time_ns()
+        run.wait_line(r"process 'relay' \(relay\) hung: no heartbeat", 30)
+        run.wait_line(r"process 'relay' \(relay\) died \(hung: no heartbeat, killed\); restarting", 30)
+        wait_until(lambda: sum(r["t_ns"] > stopped_at for r in read_jsonl(rec)) >= 20, 60,
+                   "the stream to resume after the hung relay's restart")
     finally:
         rc = run.terminate()
     return {"rc": rc, "run": run, "rec": read_jsonl(rec), "slow": read_jsonl(slow), "killed_at": killed_at,
-            "summary": json.loads((tmp / "summary.json").read_text()), "relay_pid": relay_pid}
+            "summary": json.loads((tmp / "summary.json").read_text()), "relay_pid": relay_pid,
+            "stopped_at": stopped_at}
 
 
 def test_a_killed_node_is_restarted_and_the_stream_resumes(local_cell):
     assert local_cell["rc"] == 0
     summary = local_cell["summary"]
-    assert summary["nodes"]["relay"]["restarts"] == 1
+    assert summary["nodes"]["relay"]["restarts"] == 2       # killed once, hung once
     assert summary["nodes"]["sink"]["restarts"] == 0
-    after = [r["value"] for r in local_cell["rec"] if r["t_ns"] > local_cell["killed_at"]]
-    before = [r["value"] for r in local_cell["rec"] if r["t_ns"] <= local_cell["killed_at"]]
+    rec = [r for r in local_cell["rec"] if r["t_ns"] <= local_cell["stopped_at"]]
+    after = [r["value"] for r in rec if r["t_ns"] > local_cell["killed_at"]]
+    before = [r["value"] for r in rec if r["t_ns"] <= local_cell["killed_at"]]
     assert len(after) >= 20 and after == sorted(after) and after[0] > before[-1]
     # the restarted relay numbers its output from 0 again; the sink takes that as a restart, not a gap
-    assert [r["seq"] for r in local_cell["rec"] if r["t_ns"] > local_cell["killed_at"]][0] < 5
+    assert [r["seq"] for r in rec if r["t_ns"] > local_cell["killed_at"]][0] < 5
+    resumed = [r["value"] for r in local_cell["rec"] if r["t_ns"] > local_cell["stopped_at"]]
+    assert len(resumed) >= 20 and resumed == sorted(resumed)
     run = local_cell["run"]
-    assert len(run.child_pids()) == 6  # five processes plus the restarted relay
+    assert len(run.child_pids()) == 7  # five processes plus the relay restarted twice
     assert not any(pid_alive(p) for p in run.child_pids()), "a node process outlived the supervisor"
 
 
@@ -185,6 +199,9 @@ def test_a_slow_consumer_sees_the_latest_frames_not_a_growing_queue(local_cell):
 
 
 def test_a_fatal_configuration_error_stops_the_graph_with_one_line(tmp_path):
+    # a model file that exists and is JSON passes the load-time check; what is in it is
+    # only found when the node process builds the node
+    (tmp_path / "model.json").write_text("{}")
     graph = tmp_path / "g.toml"
     graph.write_text(f"""
 [graph]
@@ -193,18 +210,19 @@ prefix = "{unique_prefix('fatal')}"
 [[nodes]]
 name = "camera"
 node = "synthetic_source"
-params = {{ payload = "hologram" }}
 
 [[nodes]]
-name = "sink"
-node = "sink"
-inputs.in = "camera/frame"
+name = "calib"
+node = "calib_transform"
+params = {{ model = "$(dirname)/model.json" }}
+inputs.seam = "camera/frame"
 """)
     run = weldseam_graph("run", graph, "--duration", "30", "--quiet")
     rc = run.wait(60)
     errors = [line for line in run.err if line.startswith("error:")]
     assert rc == 1
-    assert errors == ["error: node 'camera': payload 'hologram' unknown (choose from depth, cloud, small)"]
+    assert errors == [f"error: node 'calib': calib_transform: no valid calibration model: {tmp_path}/model.json: "
+                      "not a calibration model (format None, expected 'weldseam/calib-model')"]
     assert not any("restarting in" in line for line in run.err)
     assert not any(pid_alive(p) for p in run.child_pids())
 
@@ -267,3 +285,38 @@ inputs.in = "camera/frame"
         for p in left:
             os.kill(p, signal.SIGKILL)
         raise AssertionError(f"node processes {left} outlived the supervisor:\n" + "\n".join(run.err[-30:]))
+
+
+def test_robot_holds_at_once_when_its_seam_source_is_killed_and_continues_on_fresh_seams(tmp_path):
+    """The supervisor's death report stops the arm long before seam_timeout (set to 30 s here)."""
+    graph = tmp_path / "g.toml"
+    graph.write_text(f"""
+[graph]
+name = "hold"
+prefix = "{unique_prefix('hold')}"
+
+[[nodes]]
+name = "src"
+node = "liveness_nodes:StraightSeamSource"
+
+[[nodes]]
+name = "robot"
+node = "robot"
+params = {{ controller = "sim", mode = "track", speed = 0.01, seam_timeout = 30.0, torch = "fixed" }}
+inputs.seam_robot = "src/seam"
+inputs.command = {{ key = "{unique_prefix('hold')}/command", external = true }}
+""")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).parent),
+                                                       os.environ.get("PYTHONPATH", "")]))
+    run = weldseam_graph("run", graph, "--quiet", env=env)
+    try:
+        run.wait_line(r"\[robot\] phase \w+ -> trace", 60)
+        src_pid = int(run.wait_line(r"started process 'src' \(pid (\d+)\)").group(1))
+        os.kill(src_pid, signal.SIGKILL)
+        held = run.wait_line(r"\[robot\] phase trace -> held: (.*)", 20).group(1)
+        assert "reported down" in held and "'src'" in held
+        # the restarted source's seams are fresh: the trace continues and finishes
+        run.wait_line(r"\[robot\] phase held -> trace", 60)
+        run.wait_line(r"\[robot\] phase trace -> (retreat|idle)", 60)
+    finally:
+        run.terminate()
