@@ -96,3 +96,12 @@ def test_info_prints_the_layout(kinect_clouds, capsys):
     assert main(["info", str(kinect_clouds[0])]) == 0
     out = capsys.readouterr().out
     assert "organized 640 x 480" in out and "valid points" in out and "bounds" in out
+
+
+def test_every_numeric_seam_parameter_has_a_checked_range():
+    from weldseam.param_ranges import SEAM_RANGES
+    from weldseam.seam import SeamParams
+
+    numeric = {f"{section}.{key}" for section, values in SeamParams().to_dict().items()
+               for key, value in values.items() if isinstance(value, (int, float)) and not isinstance(value, bool)}
+    assert numeric == set(SEAM_RANGES)
