@@ -67,7 +67,7 @@ def run_eval(args: argparse.Namespace) -> int:
     from weldseam.errors import UsageError
     from weldseam.fileio import write_json_atomic
     from weldseam.seam import load_params
-    from weldseam.seam.evaluate import evaluate, format_table, stderr_progress
+    from weldseam.seam.evaluate import evaluate, format_failures, format_table, stderr_progress
     from weldseam.sim import FAMILIES, GROUPS
 
     names: list[str] = []
@@ -90,6 +90,9 @@ def run_eval(args: argparse.Namespace) -> int:
     if sys.stderr.isatty():
         sys.stderr.write("\r\033[K")
     print(format_table(rows))
+    failed = format_failures(rows)
+    if failed:
+        print(failed)
     if args.json:
         write_json_atomic(args.json, {"camera": args.camera, "noise": args.noise, "count": args.count,
                                       "seed": args.seed, "families": rows})

@@ -101,7 +101,7 @@ def test_eval_prints_table_one_and_writes_json(tmp_path, capsys):
     data = json.loads(out.read_text())
     row = data["families"][0]
     for key in ("tp", "fp", "fn", "precision", "recall", "f1", "path_rms_mm", "path_max_mm", "coverage",
-                "failures", "ms_per_frame"):
+                "failures", "ms_per_frame", "confident_wrong", "failed_scenes"):
         assert key in row
     assert row["precision"] > 0.8 and row["recall"] > 0.8
     assert main(["eval", "--family", "no_such_family"]) == 2

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from weldseam.seam.evaluate import FamilyScore, format_failures
 from weldseam.seam.metrics import polyline_distance, sample_tolerance, score_seam
+from weldseam.seam.pipeline import SeamResult
 
 
 @dataclass
@@ -71,3 +74,29 @@ def test_polyline_distance_is_point_to_segment():
     poly = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
     d = polyline_distance(np.array([[0.5, 0.3, 0.0], [2.0, 0.0, 0.0], [-1.0, 1.0, 0.0]]), poly)
     np.testing.assert_allclose(d, [0.3, 1.0, np.sqrt(2.0)])
+
+
+def _line_truth(n=101):
+    # A straight seam 100 mm long, 0.8 m in front of the camera, 10 mm gap, all visible.
+    c = np.stack([np.linspace(-0.05, 0.05, n), np.zeros(n), np.full(n, 0.8)], axis=1)
+    return SimpleNamespace(seams=[SimpleNamespace(centerline=c, gap_m=0.01, visible=np.ones(n, bool))]), c
+
+
+def test_eval_lists_failed_scenes_and_counts_confident_wrong_seams():
+    truth, line = _line_truth()
+    fs = FamilyScore("plates_straight")
+    right = SeamResult("ok", path=line + [0, 0.001, 0], seam_points=line[::5], confidence=0.9)
+    wrong = SeamResult("ok", path=line + [0, 0.02, 0], seam_points=line[::5] + [0, 0.02, 0], confidence=0.8)
+    missed = SeamResult("no_seam", reason="the two parts do not face each other")
+    for seed, result in ((10, right), (11, wrong), (12, missed)):
+        fs.add(result, truth, 600.0, seed=seed)
+    row = fs.row()
+    assert row["confident_wrong"] == 1 and row["failures"] == 1
+    listed = {f["seed"]: f for f in row["failed_scenes"]}
+    assert set(listed) == {11, 12}
+    assert listed[11]["status"] == "ok" and listed[11]["path_rms_mm"] == pytest.approx(20.0, abs=0.1)
+    assert listed[11]["confidence"] == pytest.approx(0.8)
+    assert listed[12]["status"] == "no_seam" and listed[12]["path_rms_mm"] is None
+    text = format_failures([row])
+    assert "seed    11" in text and "seed    12" in text and "do not face each other" in text
+    assert format_failures([FamilyScore("x").row()]) == ""
