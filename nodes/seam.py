@@ -38,6 +38,7 @@ def result_to_message(result) -> Message:
                 "seam_points": np.asarray(result.seam_points, dtype=np.float64).reshape(-1, 3)},
         meta={"status": result.status, "reason": result.reason, "length_m": result.length_m,
               "gap_m": None if not np.isfinite(result.gap_m) else result.gap_m, "joint": result.joint,
+              "confidence": float(result.confidence),
               "timings_ms": {k: round(v, 3) for k, v in result.timings_ms.items()}})
 
 

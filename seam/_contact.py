@@ -41,12 +41,39 @@ def _balance(obj: np.ndarray, path: np.ndarray, normals: np.ndarray, device: str
     return min(pos, 1.0 - pos)
 
 
+def _two_surfaces(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footprint: float,
+                  device: str | None) -> tuple[float, float]:
+    """The surfaces either side of the line: angle (deg) between their mean normals, and the
+    step between them (m): side B's median distance to side A's least-squares plane.
+
+    Sides are the object's points ``2-8 px`` from the line (the crease itself left out), split by
+    the sign of ``(p - P_k) . (t_k x n_p)``. A crease between two parts bends (fillet, T) or
+    steps (lap); a line drawn across one smooth surface does neither."""
+    d, k = nearest_neighbor(obj, path, 8.0 * footprint, device=device)
+    ok = np.isfinite(d) & (d >= 2.0 * footprint) & np.isfinite(normals).all(1)
+    if ok.sum() < 20:
+        return 0.0, 0.0
+    p, n, kk = obj[ok], normals[ok], k[ok]
+    t = np.gradient(path, axis=0)[kk]
+    side = ((p - path[kk]) * np.cross(t, n)).sum(1) > 0
+    if side.sum() < 10 or (~side).sum() < 10:
+        return 0.0, 0.0
+    na, nb = n[side].mean(0), n[~side].mean(0)
+    cos = float(na @ nb / max(np.linalg.norm(na) * np.linalg.norm(nb), 1e-12))
+    pa = p[side]
+    c = pa.mean(0)
+    _, vecs = np.linalg.eigh((pa - c).T @ (pa - c))
+    step = float(np.abs(np.median((p[~side] - c) @ vecs[:, 0])))
+    return float(np.degrees(np.arccos(np.clip(abs(cos), -1.0, 1.0)))), step
+
+
 @dataclass
 class ContactLine:
     path: np.ndarray        # (K, 3) principal curve through the marks
     marks: np.ndarray       # (m, 3) the marks' points
     kind: str               # "touching" (mostly creases) or "tight" (steps)
     pixels: np.ndarray      # flat indices of the object holding it
+    terms: dict | None = None  # evidence: marked, marks_per_pixel, balance, crease_fraction, residual_px
 
 
 def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarray, concave: np.ndarray,
@@ -97,6 +124,15 @@ def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarra
             continue
         score = length * marked
         if best is None or score > best[0]:
-            kind = "touching" if crease.sum() > 0.5 * len(idx) else "tight"
-            best = (score, ContactLine(path=path, marks=marks, kind=kind, pixels=obj))
+            crease_fraction = float(crease.reshape(-1)[idx].mean())
+            kind = "touching" if crease_fraction > 0.5 else "tight"
+            dm, _ = nearest_neighbor(marks, path, 6.0 * z / focal, device=device)
+            near = np.isfinite(dm)
+            residual_px = float(np.sqrt(np.mean(dm[near] ** 2)) / (z / focal)) if near.any() else np.inf
+            angle, step = _two_surfaces(flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj], path,
+                                        z / focal, device)
+            terms = {"side_angle": angle, "step_px": step / (z / focal), "marked": marked, "marks_per_pixel": len(marks) * (z / focal) / extent, "balance": balance,
+                     "crease_fraction": crease_fraction, "near_fraction": float(near.mean()),
+                     "residual_px": residual_px, "length_px": length / (z / focal)}
+            best = (score, ContactLine(path=path, marks=marks, kind=kind, pixels=obj, terms=terms))
     return None if best is None else best[1]

@@ -184,4 +184,4 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
     to_b = k >= len(core_a)
     pa = np.sort(np.concatenate([core_a, rest[to_a]]))
     pb = np.sort(np.concatenate([core_b, rest[to_b]]))
-    return Workpiece([Part(pa, flat[pa]), Part(pb, flat[pb])], barrier=barrier)
+    return Workpiece([Part(pa, flat[pa]), Part(pb, flat[pb])], barrier=barrier, objects=objects)

@@ -131,6 +131,15 @@ class PathStage:
 
 
 @dataclass(frozen=True)
+class ConfidenceStage:
+    min_confidence: float = 0.4
+    """A seam whose confidence (0..1, ``seam/_confidence.py``: how much of the path rests on
+    both rims with the gap open between them, gap consistency, residuals, rim density) is below
+    this is reported as ``no_seam`` with the reason: a robot must not weld where the pipeline
+    is unsure, and a missed seam costs a retake, a wrong one a workpiece. 0 reports every seam."""
+
+
+@dataclass(frozen=True)
 class SeamParams:
     """The whole pipeline's parameters. Immutable; derive variants with ``replace``."""
 
@@ -141,6 +150,7 @@ class SeamParams:
     edges: EdgeStage = field(default_factory=EdgeStage)
     interface: InterfaceStage = field(default_factory=InterfaceStage)
     path: PathStage = field(default_factory=PathStage)
+    confidence: ConfidenceStage = field(default_factory=ConfidenceStage)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return dataclasses.asdict(self)

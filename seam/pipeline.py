@@ -46,6 +46,7 @@ from weldseam.cloud.frame import CameraIntrinsics, Frame
 from weldseam.cloud.pixels import dilate
 from weldseam.kernels import (EDGELABEL_HIGH_CURVATURE, EdgeParams, LabelProximity, NormalParams, detect_edges,
                               estimate_normals, nearest_neighbor, resolve_device)
+from weldseam.seam._confidence import contact_confidence, interface_evidence
 from weldseam.seam._contact import find_contact
 from weldseam.seam._interface import mutual_pairs, rim_candidates, rim_proper
 from weldseam.seam._parts import find_workpiece
@@ -71,6 +72,9 @@ class SeamResult:
     length_m: float = 0.0
     gap_m: float = float("nan")
     joint: str = ""
+    confidence: float = 0.0
+    """How sure the pipeline is of this seam, in [0, 1] (``_confidence``). A ``no_seam`` result
+    refused as unsure keeps the refused candidate's confidence; any other ``no_seam`` has 0."""
     frame_id: str = "camera"
     stamp: int = 0
     seq: int = 0
@@ -95,6 +99,7 @@ class SeamResult:
         out["length_m"] = round(self.length_m, 6)
         out["gap_m"] = None if not np.isfinite(self.gap_m) else round(self.gap_m, 6)
         out["joint"] = self.joint
+        out["confidence"] = round(float(self.confidence), 4)
         out["stamp"] = int(self.stamp)
         out["seq"] = int(self.seq)
         return out
@@ -205,7 +210,7 @@ class SeamExtractor:
             if not work.objects:
                 return fail(work.reason or "one part only")
             return self._contact(points, work, nres.normals, support.noise_k, focal, timer, meta, dbg, fail)
-        return self._interface(work, nres.normals, focal, timer, meta, dbg, fail)
+        return self._interface(work, nres.normals, focal, timer, meta, dbg, fail, points, valid, support.noise_k)
 
     def _smoothing(self, points: np.ndarray, object_mask: np.ndarray, focal: float) -> float:
         """Normal window (px): the parameter, or 5 mm on the objects' surface (3-10 px)."""
@@ -215,7 +220,7 @@ class SeamExtractor:
         return float(np.clip(0.005 / (z_obj / focal), 3.0, 10.0))
 
     # -- two halves facing each other across a gap -----------------------------------------
-    def _interface(self, work, normals, focal, timer, meta, dbg, fail) -> SeamResult:
+    def _interface(self, work, normals, focal, timer, meta, dbg, fail, points, valid, noise_k) -> SeamResult:
         p = self.params
         normals_flat = normals.reshape(-1, 3)
         a, b = work.parts
@@ -255,9 +260,26 @@ class SeamExtractor:
         gap = float(np.median(local_gap))
         torch = torch_directions(path, ca, cb, radius=max(3 * band, 0.006), device=self.device)
         timer.lap("torch")
+        largest = max((len(o) for o in work.objects or []), default=1)
+        evidence = interface_evidence(path, centres, pairs, ca, cb, local_gap, len(seam_points), footprint, p,
+                                      self.device, points, valid, noise_k,
+                                      share=(len(a.pixels) + len(b.pixels)) / max(largest, 1))
+        confidence = evidence.confidence()
+        dbg["evidence"] = evidence.to_dict()
+        timer.lap("confidence")
+        if confidence < p.confidence.min_confidence:
+            return self._unsure(confidence, evidence.scores(), timer, meta, dbg | {"path": path, "pieces": pieces})
         return SeamResult("ok", seam_points=seam_points, seam_side=side, path=path, torch_dir=torch,
-                          length_m=length, gap_m=gap, joint=work.joint, timings_ms=timer.total(),
-                          debug=dbg | {"pieces": pieces}, **meta)
+                          length_m=length, gap_m=gap, joint=work.joint, confidence=confidence,
+                          timings_ms=timer.total(), debug=dbg | {"pieces": pieces}, **meta)
+
+    def _unsure(self, confidence: float, scores: dict[str, float], timer, meta, dbg) -> SeamResult:
+        """``no_seam`` for a seam below ``confidence.min_confidence``, naming the weakest evidence."""
+        weakest = sorted(scores.items(), key=lambda kv: kv[1])[:2]
+        why = ", ".join(f"{k} {v:.2f}" for k, v in weakest)
+        return SeamResult("no_seam", f"unsure of the seam: confidence {confidence:.2f} is below "
+                          f"{self.params.confidence.min_confidence:.2f} (weakest evidence: {why})",
+                          confidence=confidence, timings_ms=timer.total(), debug=dbg, **meta)
 
     # -- one object holding both halves ------------------------------------------------------
     def _contact(self, points, work, normals, noise_k, focal, timer, meta, dbg, fail) -> SeamResult:
@@ -281,6 +303,11 @@ class SeamExtractor:
         length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
         timer.lap("path")
         dbg["centres"] = line.marks
+        dbg["evidence"] = {k: round(float(v), 4) for k, v in (line.terms or {}).items()}
+        confidence, scores = contact_confidence(line.terms or {})
+        timer.lap("confidence")
+        if confidence < p.confidence.min_confidence:
+            return self._unsure(confidence, scores, timer, meta, dbg | {"path": path})
         return SeamResult("ok", seam_points=seam_points, seam_side=np.zeros(len(seam_points), np.int8),
                           path=path, torch_dir=torch, length_m=length, gap_m=0.0, joint=line.kind,
-                          timings_ms=timer.total(), debug=dbg, **meta)
+                          confidence=confidence, timings_ms=timer.total(), debug=dbg, **meta)

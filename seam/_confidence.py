@@ -1,0 +1,182 @@
+"""How sure the pipeline is of a seam: evidence terms and one confidence in [0, 1].
+
+Nothing here looks at ground truth: every term is a property a true joint has
+and a chance alignment of two unrelated surfaces (a person and a wall, a mug and
+a box) mostly lacks. With ``P`` the weld path (K, 3), ``t_k`` its unit tangents,
+``f`` the pixel footprint at the workpiece (m) and ``r = max(3 mm, 1.5 f)``:
+
+- ``supported``: fraction of path samples with a centre sample within ``r``
+  (the path is drawn through data, not bridged over nothing);
+- ``gap_spread``: median over pairs of ``|g_i - g_loc(i)|`` divided by
+  ``max(median g, f)``, with ``g_loc`` the local gap along the path: the two rims
+  of a joint run parallel, so the gap varies slowly; unrelated edges do not;
+- ``crossing``: median over pairs of ``|u_i . t_k(i)|`` with ``u_i`` the unit
+  vector from rim A to rim B: the gap is crossed at right angles to the seam;
+- ``open``: fraction of path samples with, within ``r``, the centre of a pair
+  whose image midpoint (between the two rim pixels) sees past the surface: an
+  invalid pixel, or one deeper than the pair's centre by more than 3 noise sigmas
+  (``sigma = k z^2``). A gap is open to the camera; an occlusion step (one surface
+  in front of another, image-adjacent) or a crease is not. This is the term that
+  says "both rims seen, with the joint between them";
+- ``inliers``: fraction of centre samples within ``path.outlier_distance`` of
+  the path (among those within ``4 r``);
+- ``density``: rim points per pixel of path length (``(|A| + |B|) f / L``);
+- ``share``: the two halves' pixels over those of the largest object on the table
+  (``min(1, (|A| + |B|) / max |O|)``): the camera is set up to see the workpiece,
+  and the largest thing in view is it, not two specks of noise or offcuts beside it.
+
+Each term maps to a score in [0, 1] by a linear ramp between a value that is no
+evidence at all and one that is full evidence (``_ramp``). The confidence is
+``sqrt(s_open * G)``, with ``G`` the geometric mean of the other scores: an open
+gap seen from both rims is the one necessary sign of a joint, so it carries half
+the weight; among the rest one failed test pulls the confidence down hard (a zero
+score makes it zero), while no single borderline one decides. The ramps' ends are properties of joints, in pixels and
+ratios (not millimetres of one camera), listed in ``RAMPS``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from weldseam.kernels import nearest_neighbor
+
+# term: (value of no evidence, value of full evidence). A ramp may fall (first > second).
+RAMPS: dict[str, tuple[float, float]] = {
+    "supported": (0.4, 0.8),
+    "gap_spread": (0.5, 0.15),
+    "crossing": (0.7, 0.3),
+    "open": (0.1, 0.4),
+    "inliers": (0.4, 0.8),
+    "density": (0.25, 1.0),
+    "share": (0.05, 0.3),
+}
+
+
+@dataclass(frozen=True)
+class Evidence:
+    supported: float
+    gap_spread: float
+    crossing: float
+    open: float
+    inliers: float
+    density: float
+    share: float
+
+    def scores(self) -> dict[str, float]:
+        return {k: _ramp(v, *RAMPS[k]) for k, v in asdict(self).items()}
+
+    def confidence(self) -> float:
+        scores = self.scores()
+        key = scores.pop("open")
+        rest = np.array(list(scores.values()))
+        if key <= 0 or np.any(rest <= 0):
+            return 0.0
+        return float(np.sqrt(key * np.exp(np.mean(np.log(rest)))))
+
+    def to_dict(self) -> dict[str, float]:
+        return {k: round(float(v), 4) for k, v in asdict(self).items()}
+
+
+def _ramp(value: float, none: float, full: float) -> float:
+    if not np.isfinite(value):
+        return 0.0
+    return float(np.clip((value - none) / (full - none), 0.0, 1.0))
+
+
+def _tangents(path: np.ndarray) -> np.ndarray:
+    t = np.gradient(path, axis=0) if len(path) > 1 else np.zeros_like(path)
+    return t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+
+
+def _open_pairs(points: np.ndarray, valid: np.ndarray, pix_a: np.ndarray, pix_b: np.ndarray,
+                centres: np.ndarray, noise_k: float) -> np.ndarray:
+    """Which pairs (flat pixels ``pix_a``, ``pix_b`` of the organized ``points (H, W, 3)``) have
+    a midpoint pixel that is invalid or deeper than their centre by 3 sigma (the module doc); (n,) bool."""
+    if len(pix_a) == 0:
+        return np.zeros(0, dtype=bool)
+    h, w = valid.shape
+    ya, xa = np.divmod(pix_a, w)
+    yb, xb = np.divmod(pix_b, w)
+    apart = np.hypot(ya - yb, xa - xb) >= 1.5  # a pixel in between at all
+    ym = np.clip(np.rint(0.5 * (ya + yb)).astype(np.int64), 0, h - 1)
+    xm = np.clip(np.rint(0.5 * (xa + xb)).astype(np.int64), 0, w - 1)
+    z_mid = points[ym, xm, 2].astype(np.float64)
+    z_c = centres[:, 2]
+    sigma = noise_k * z_c ** 2
+    seen_past = ~valid[ym, xm] | ~np.isfinite(z_mid) | (z_mid > z_c + 3.0 * sigma)
+    return apart & seen_past
+
+
+def interface_evidence(path: np.ndarray, centres: np.ndarray, pairs, ca, cb, local_gap: np.ndarray,
+                       seam_count: int, footprint: float, params, device: str | None,
+                       points: np.ndarray, valid: np.ndarray, noise_k: float, share: float) -> Evidence:
+    """Evidence terms of a two-part seam (see the module docstring).
+
+    ``path (K, 3)``, ``centres (n, 3)``, ``pairs`` (:class:`_interface.Pairs`), ``ca``, ``cb``
+    (:class:`_interface.RimCandidates`), ``local_gap (K,)``, ``seam_count`` reported rim points,
+    ``points (H, W, 3)`` and ``valid (H, W)`` the organized cloud the pixels index, ``noise_k``
+    the depth noise model (``sigma = k z^2``), ``share`` the halves' share of the largest object.
+    """
+    reach = max(0.003, 1.5 * footprint)
+    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    d, _ = nearest_neighbor(path, centres, reach, device=device)
+    supported = float(np.isfinite(d).mean())
+    is_open = _open_pairs(points, valid, ca.pixels[pairs.a], cb.pixels[pairs.b], pairs.centres, noise_k)
+    open_ = 0.0
+    if is_open.any():
+        d, _ = nearest_neighbor(path, pairs.centres[is_open], reach, device=device)
+        open_ = float(np.isfinite(d).mean())
+    tangents = _tangents(path)
+    gap_spread, crossing = np.inf, 1.0
+    if len(pairs.centres) >= 3:
+        dp, k = nearest_neighbor(pairs.centres, path, 4.0 * reach, device=device)
+        on = k >= 0
+        if on.sum() >= 3:
+            g, kk = pairs.gaps[on], k[on]
+            gap_spread = float(np.median(np.abs(g - local_gap[kk])) / max(float(np.median(g)), footprint))
+            u = cb.points[pairs.b[on]] - ca.points[pairs.a[on]]
+            u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+            crossing = float(np.median(np.abs((u * tangents[kk]).sum(1))))
+    dc, _ = nearest_neighbor(centres, path, 4.0 * reach, device=device)
+    near = np.isfinite(dc)
+    inliers = float((dc[near] <= params.path.outlier_distance).mean()) if near.any() else 0.0
+    density = seam_count * footprint / max(length, 1e-9)
+    return Evidence(supported=supported, gap_spread=gap_spread, crossing=crossing,
+                    open=open_, inliers=inliers, density=density,
+                    share=float(min(1.0, share)))
+
+
+# Contact lines (one object, no gap): term -> (no evidence, full evidence).
+CONTACT_RAMPS: dict[str, tuple[float, float]] = {
+    "side_angle": (30.0, 60.0),
+    "residual_px": (1.2, 0.5),
+    "marked": (0.6, 0.9),
+    "marks_per_pixel": (0.8, 1.5),
+    "balance": (0.2, 0.35),
+}
+
+
+def contact_confidence(terms: dict[str, float]) -> tuple[float, dict[str, float]]:
+    """Confidence in [0, 1] of a contact line (``_contact``) and its scores per term.
+
+    The key evidence is a crease between two surfaces: ``side_angle``, the angle (deg)
+    between the mean normals of the surfaces either side of the line (a T or corner
+    fillet bends by 45-90 degrees; a line drawn across one smooth surface bends by a few
+    degrees at most), together with ``residual_px``, the RMS distance (px) of the marks to
+    the line (a crease marks a line a pixel wide; scattered creases do not). With
+    ``K = s_angle s_residual`` and ``G`` the geometric mean of the scores of ``marked``,
+    ``marks_per_pixel`` and ``balance``, the confidence is ``sqrt(K G)``.
+
+    A lap joint seen from above has parallel surfaces either side of its step: it gets
+    no bend score and is refused. (On the simulator's Kinect v2 and OAK-D models no step
+    measure separated true lap steps from lines drawn over curved surfaces; see README,
+    Limitations.)
+    """
+    scores = {k: _ramp(float(terms.get(k, np.nan)), *r) for k, r in CONTACT_RAMPS.items()}
+    key = scores["side_angle"] * scores["residual_px"]
+    rest = np.array([scores[k] for k in ("marked", "marks_per_pixel", "balance")])
+    if key <= 0 or np.any(rest <= 0):
+        return 0.0, scores
+    return float(np.sqrt(key * np.exp(np.mean(np.log(rest))))), scores
