@@ -20,7 +20,12 @@ Parameters: ``controller`` (spec for :func:`weldseam.robot.open_controller`, def
 (default 50), ``torch`` ("seam": the torch axis follows the seam's ``torch_dir``, which
 points out of the material (the seam pipeline's and the simulator's convention), so the
 torch axis, pointing into the work, is its negative; "fixed": always ``tool_dir``, for a
-wrist that cannot follow the joint's normal); everything else is a
+wrist that cannot follow the joint's normal); ``min_confidence`` (0..1, default 0.4, the
+seam pipeline's own default): a seam whose ``meta.confidence`` (the seam pipeline's,
+an addition to CONTRACTS section 1) is below it is never welded: it neither starts a trace
+nor re-targets one, and the state's meta says so (``low_confidence`` count, ``refusal`` the
+last reason); a seam without a confidence (a producer that does not rate its seams) is
+taken as it is; everything else is a
 :class:`weldseam.robot.tracker.TrackerParams` field (SI units), e.g. ``speed = 0.01``, ``mode = "track"``, ``workspace_lo = [...]``.
 """
 
@@ -39,8 +44,13 @@ class RobotNode(Node):
     outputs = {"state": "latest", "command_out": "reliable"}
 
     def __init__(self, controller: str = "sim", controller_options: dict | None = None, tick_hz: float = 125.0,
-                 state_hz: float = 50.0, torch: str = "seam", **params: Any):
-        super().__init__(controller=controller, **params)
+                 state_hz: float = 50.0, torch: str = "seam", min_confidence: float = 0.4, **params: Any):
+        super().__init__(controller=controller, min_confidence=min_confidence, **params)
+        if not (isinstance(min_confidence, (int, float)) and 0.0 <= float(min_confidence) <= 1.0):
+            raise FatalNodeError(f"robot: min_confidence must be in [0, 1], not {min_confidence!r}")
+        self.min_confidence = float(min_confidence)
+        self.low_confidence = 0
+        self.refusal = ""
         if torch not in ("seam", "fixed"):
             raise FatalNodeError(f"robot: torch must be \"seam\" or \"fixed\", not {torch!r}")
         self.follow_seam_torch = torch == "seam"
@@ -95,6 +105,14 @@ class RobotNode(Node):
         path = msg.arrays.get("path")
         if path is None or msg.meta.get("status", "ok") == "no_seam":
             return
+        confidence = msg.meta.get("confidence")
+        if confidence is not None and not float(confidence) >= self.min_confidence:
+            self.low_confidence += 1
+            self.refusal = (f"seam {msg.seq}: confidence {float(confidence):.2f} is below "
+                            f"min_confidence {self.min_confidence:.2f}; not welding it")
+            if self.low_confidence in (1, 10, 100, 1000):
+                io.log(f"{self.refusal} [{self.low_confidence} so far]")
+            return
         torch_dir = msg.arrays.get("torch_dir") if self.follow_seam_torch else None
         if torch_dir is not None:
             torch_dir = -np.asarray(torch_dir, dtype=np.float64)   # out of the material -> torch axis into it
@@ -125,6 +143,8 @@ class RobotNode(Node):
         meta = {k: s[k] for k in ("phase", "fault", "progress", "seq_done", "moving", "retargets", "traces_done",
                                   "seams_used", "seams_refused", "controller_fault")}
         meta["progress"] = float(meta["progress"])
+        meta["low_confidence"] = self.low_confidence
+        meta["refusal"] = self.refusal
         io.send("state", Message("weldseam/robot_state", stamp=st.stamp if st is not None else 0,
                                  frame_id="robot_base", arrays=arrays, meta=meta))
         io.report(robot={"phase": s["phase"], "fault": s["fault"], "retargets": s["retargets"],

@@ -75,3 +75,23 @@ def test_bad_parameters_are_fatal():
         RobotNode(sped=0.01)
     with pytest.raises(FatalNodeError, match="mode"):
         RobotNode(mode="weave")
+
+
+def test_seam_below_min_confidence_is_not_welded_and_the_state_says_so():
+    params = {"speed": 0.02, "approach": 0.02, "retreat": 0.02, "rapid_speed": 0.1, "approach_speed": 0.05,
+              "min_confidence": 0.6}
+    with NodeHarness(RobotNode, name="robot", params=params) as h:
+        unsure = _seam_msg()
+        unsure.meta["confidence"] = 0.35
+        h.send("seam_robot", unsure)
+        st = _wait_state(h, lambda m: m.meta["low_confidence"] == 1)
+        assert st.meta["phase"] == "idle" and not st.meta["moving"] and st.meta["seams_used"] == 0
+        assert "0.35" in st.meta["refusal"] and "0.60" in st.meta["refusal"]
+        with pytest.raises(TimeoutError):
+            h.recv("command_out", timeout=0.5)
+        sure = _seam_msg()
+        sure.meta["confidence"] = 0.9
+        h.send("seam_robot", sure)
+        _wait_state(h, lambda m: m.meta["phase"] in ("approach", "descend", "trace"))
+    with pytest.raises(FatalNodeError, match="min_confidence"):
+        RobotNode(min_confidence=1.5)
