@@ -10,9 +10,11 @@ interface edge when
 - ``shift_p . u <= 0.25 |shift_p|`` where ``|shift_p| > 0.2 r`` (an edge): the paper's
   classifier: the centroid of ``p``'s neighbours on its own half lies inside that
   half, away from the other one;
-- ``|ray_p . u| < 0.8``: the other half is not straight behind or in front of ``p``
-  along the camera ray (that would make ``p`` an occlusion boundary, not an edge across the
-  joint).
+- ``|ray_p . u| < cos(occlusion_angle)``: the other half is not straight behind or in
+  front of ``p`` along the camera ray (that would make ``p`` an occlusion boundary, not an
+  edge across the joint). The cone is narrow (18 degrees): where one half hides the
+  other's rim, the occluding half's own rim has the hidden half behind it at a slant,
+  and it is the only rim there is of that stretch of the seam.
 
 Of these, :func:`rim_proper` keeps the rim: the points that come locally closest to
 the other half. Candidates of A and B that are each other's nearest candidate across the joint
@@ -28,7 +30,6 @@ import numpy as np
 
 from weldseam.kernels import centroid_shift, nearest_neighbor, voxel_downsample
 
-OCCLUSION_COS = 0.8  # the other half within ~37 degrees of straight behind
 
 
 @dataclass
@@ -82,7 +83,7 @@ def rim_candidates(part, other, normals_flat: np.ndarray, params, footprint: flo
     shift_norm = np.linalg.norm(shift, axis=1)
     toward = ((shift * u).sum(1) > 0.25 * shift_norm) & (shift_norm > 0.2 * radius)
     ray = p / np.maximum(np.linalg.norm(p, axis=1, keepdims=True), 1e-9)
-    behind = np.abs((ray * u).sum(1)) > OCCLUSION_COS
+    behind = np.abs((ray * u).sum(1)) > np.cos(np.radians(params.interface.occlusion_angle))
     keep = ~facing & ~toward & ~behind
     return RimCandidates(points=p[keep], pixels=pix[keep], normals=np.where(n_ok[keep, None], n[keep], np.nan),
                          across=u[keep], distance=d[keep])

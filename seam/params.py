@@ -113,6 +113,12 @@ class InterfaceStage:
     coarse_leaf: float = 0.006
     """Voxel leaf (m) of the other half's coarse copy that finds the band near it before the
     exact search."""
+    occlusion_angle: float = 18.0
+    """A candidate whose nearest point of the other half lies within this angle (deg) of its
+    camera ray (straight behind or in front of it) is an occlusion boundary, not a rim across
+    the joint. Narrow, so that where one half hides the other's rim the occluding half's own
+    rim stays (the hidden half is behind it at a slant): 37 degrees dropped many of those one-rim
+    stretches and with them part of the visible seam on inclined cuts and cones."""
     rim_slack: float = 0.75
     """Reported seam points lie at most this fraction of the band behind the locally closest
     row of the rim (the path uses the whole band, to have samples enough)."""
