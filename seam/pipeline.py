@@ -20,6 +20,9 @@ stage              the paper's step                           module, on which p
 ``path``           (ours) the weld path through both rims     ``_path``
 ``torch``          (ours) torch directions                    ``_path``
 ``contact``        (ours) one object, no gap: contact line    ``_contact``, crop
+``confidence``     (ours) how sure, from the evidence; a      ``_confidence``, the seam found
+                   seam below ``confidence.min_confidence``
+                   is ``no_seam`` with the reason
 =================  =========================================  ==================================
 
 - branch 1: support plane by RANSAC (on a uniform pixel subsample) and the
