@@ -37,6 +37,20 @@ def test_wide_gap_families_beat_the_paper_floor(extractor, family):
     assert row["path_rms_mm"] <= 8.0, row
 
 
+def test_the_whole_visible_seam_where_one_half_hides_the_others_rim(extractor):
+    from weldseam.sim import render_scene
+
+    # Seen from these poses one half hides the other's rim along part of the seam: the
+    # occluding half's own rim still carries the weld path there.
+    for family, seed in (("cone", 2), ("paper_straight", 0)):
+        scene = render_scene(family, seed=seed)
+        result = extractor(scene.frame)
+        assert result.ok, (family, seed, result.reason)
+        k = scene.frame.intrinsics
+        s = score_seam(result.seam_points, result.path, scene.truth, 0.5 * (k.fx + k.fy))
+        assert s.coverage >= 0.95 and s.path_rms_mm <= 5.0, (family, seed, s)
+
+
 def test_touching_parts_never_get_a_confident_wrong_seam(extractor):
     from weldseam.sim import render_scene
 
