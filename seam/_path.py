@@ -32,12 +32,16 @@ class SurfaceSamples:
     normals: np.ndarray
 
 
-def seam_centres(ca, cb, pairs, device: str | None) -> tuple[np.ndarray, np.ndarray]:
+def seam_centres(ca, cb, pairs, device: str | None, max_ray_cos: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Centre-line samples (n, 3) and the local gap at each (n,).
 
     Pairs give their midpoints and distances. A candidate without a partner (its
     opposite rim is hidden) moves across the joint, within its own tangent plane,
-    by half the gap of the nearest pair (or of all candidates when none paired).
+    by half the gap of the nearest pair (or of all candidates when none paired);
+    except where the other half lies nearly along its camera ray (``|ray . u| >
+    max_ray_cos``): then the direction to the other half is mostly out of the surface,
+    its projection into the tangent plane says little about where across the joint is,
+    and the candidate gives no sample.
     """
     centres = [pairs.centres]
     gaps = [pairs.gaps]
@@ -46,6 +50,8 @@ def seam_centres(ca, cb, pairs, device: str | None) -> tuple[np.ndarray, np.ndar
     for cand, used in ((ca, pairs.a), (cb, pairs.b)):
         free = np.ones(len(cand.points), dtype=bool)
         free[used] = False
+        ray = cand.points / np.maximum(np.linalg.norm(cand.points, axis=1, keepdims=True), 1e-12)
+        free &= np.abs((ray * cand.across).sum(1)) <= max_ray_cos
         if not free.any():
             continue
         p = cand.points[free]

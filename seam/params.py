@@ -119,6 +119,12 @@ class InterfaceStage:
     the joint. Narrow, so that where one half hides the other's rim the occluding half's own
     rim stays (the hidden half is behind it at a slant): 37 degrees dropped many of those one-rim
     stretches and with them part of the visible seam on inclined cuts and cones."""
+    one_rim_angle: float = 37.0
+    """A rim candidate without a partner across the joint gives a centre sample (offset by half
+    the local gap within its tangent plane) only when the other half is farther than this angle
+    (deg) from its camera ray: nearer, the direction to the other half points mostly out of the
+    surface and its projection into the surface does not say where across the joint is. Such
+    candidates still pair, and count as seam points."""
     rim_slack: float = 0.75
     """Reported seam points lie at most this fraction of the band behind the locally closest
     row of the rim (the path uses the whole band, to have samples enough)."""

@@ -237,7 +237,8 @@ class SeamExtractor:
         cb = rim_proper(cb, rim_radius, slack=band)
         pairs = mutual_pairs(ca, cb, p.interface.max_gap, slack=band, device=self.device)
         timer.lap("interface")
-        centres, gaps = seam_centres(ca, cb, pairs, self.device)
+        centres, gaps = seam_centres(ca, cb, pairs, self.device,
+                                     max_ray_cos=float(np.cos(np.radians(p.interface.one_rim_angle))))
         dbg["centres"] = centres
         dbg["pair_centres"] = pairs.centres
         if len(centres) < 3:
