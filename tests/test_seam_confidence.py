@@ -50,3 +50,7 @@ def test_confidence_is_reported_and_a_stricter_minimum_refuses():
     refused_out = refused.to_json()
     assert set(out) <= set(refused_out) | {"reason"} and refused_out["path"] == []
     assert refused_out["confidence"] == pytest.approx(out["confidence"], abs=1e-4)
+    # The seam topic carries it too, for the robot node's own min_confidence.
+    from weldseam.nodes.seam import result_to_message
+
+    assert result_to_message(found).meta["confidence"] == pytest.approx(found.confidence)
