@@ -50,7 +50,7 @@ RAMPS: dict[str, tuple[float, float]] = {
     "open": (0.1, 0.4),
     "inliers": (0.4, 0.8),
     "density": (0.25, 1.0),
-    "share": (0.05, 0.3),
+    "share": (0.1, 0.3),
 }
 
 
