@@ -49,10 +49,13 @@ SEAM_RANGES: dict[str, tuple[float, float, bool]] = {
     "interface.min_seam_length": (0.001, 2.0, False),
     "interface.coarse_leaf": (0.001, 0.05, False),
     "interface.rim_slack": (0.05, 1.0, False),
+    "interface.occlusion_angle": (1.0, 89.0, False),
+    "interface.one_rim_angle": (1.0, 89.0, False),
     "path.spacing": (0.0002, 0.05, False),
     "path.smoothing": (0.0005, 0.2, False),
     "path.max_bridge": (0.001, 0.5, False),
     "path.outlier_distance": (0.0005, 0.1, False),
+    "confidence.min_confidence": (0.0, 1.0, False),
 }
 
 

@@ -113,6 +113,18 @@ class InterfaceStage:
     coarse_leaf: float = 0.006
     """Voxel leaf (m) of the other half's coarse copy that finds the band near it before the
     exact search."""
+    occlusion_angle: float = 18.0
+    """A candidate whose nearest point of the other half lies within this angle (deg) of its
+    camera ray (straight behind or in front of it) is an occlusion boundary, not a rim across
+    the joint. Narrow, so that where one half hides the other's rim the occluding half's own
+    rim stays (the hidden half is behind it at a slant): 37 degrees dropped many of those one-rim
+    stretches and with them part of the visible seam on inclined cuts and cones."""
+    one_rim_angle: float = 37.0
+    """A rim candidate without a partner across the joint gives a centre sample (offset by half
+    the local gap within its tangent plane) only when the other half is farther than this angle
+    (deg) from its camera ray: nearer, the direction to the other half points mostly out of the
+    surface and its projection into the surface does not say where across the joint is. Such
+    candidates still pair, and count as seam points."""
     rim_slack: float = 0.75
     """Reported seam points lie at most this fraction of the band behind the locally closest
     row of the rim (the path uses the whole band, to have samples enough)."""
@@ -131,6 +143,15 @@ class PathStage:
 
 
 @dataclass(frozen=True)
+class ConfidenceStage:
+    min_confidence: float = 0.4
+    """A seam whose confidence (0..1, ``seam/_confidence.py``: how much of the path rests on
+    both rims with the gap open between them, gap consistency, residuals, rim density) is below
+    this is reported as ``no_seam`` with the reason: a robot must not weld where the pipeline
+    is unsure, and a missed seam costs a retake, a wrong one a workpiece. 0 reports every seam."""
+
+
+@dataclass(frozen=True)
 class SeamParams:
     """The whole pipeline's parameters. Immutable; derive variants with ``replace``."""
 
@@ -141,6 +162,7 @@ class SeamParams:
     edges: EdgeStage = field(default_factory=EdgeStage)
     interface: InterfaceStage = field(default_factory=InterfaceStage)
     path: PathStage = field(default_factory=PathStage)
+    confidence: ConfidenceStage = field(default_factory=ConfidenceStage)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return dataclasses.asdict(self)
