@@ -101,11 +101,12 @@ def run_extract(args: argparse.Namespace) -> int:
     result = extractor(frame)
     out = result.to_json()
     out["cloud"] = str(args.cloud)
-    write_json_atomic(args.out, out)
+    # The result is written last: a preview that cannot be written leaves no result behind.
     if args.preview:
         from weldseam.seam.preview import write_preview
 
         write_preview(args.preview, frame, result)
+    write_json_atomic(args.out, out)
     msg = (f"{result.status}: {len(result.seam_points)} seam points, path {result.length_m * 1000:.0f} mm"
            if result.ok else f"{result.status}: {result.reason}")
     print(f"{msg} ({result.timings_ms.get('total', 0):.0f} ms) -> {args.out}")

@@ -105,3 +105,23 @@ def test_eval_prints_table_one_and_writes_json(tmp_path, capsys):
         assert key in row
     assert row["precision"] > 0.8 and row["recall"] > 0.8
     assert main(["eval", "--family", "no_such_family"]) == 2
+
+
+def test_a_preview_that_fails_leaves_no_result_behind(scene_pcd, tmp_path, monkeypatch):
+    import weldseam.seam.preview as preview
+    from weldseam.errors import InputError
+
+    def broken(path, frame, result):
+        raise InputError("disk full", path)
+
+    monkeypatch.setattr(preview, "write_preview", broken)
+    out = tmp_path / "result.json"
+    assert main(["extract", str(scene_pcd), "--out", str(out), "--preview", str(tmp_path / "p.png")]) == 2
+    assert not out.exists()
+
+
+def test_extract_with_a_preview_writes_both(scene_pcd, tmp_path):
+    out, png = tmp_path / "result.json", tmp_path / "p.png"
+    assert main(["extract", str(scene_pcd), "--out", str(out), "--preview", str(png)]) == 0
+    assert json.loads(out.read_text())["status"] == "ok"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
