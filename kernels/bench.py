@@ -40,7 +40,7 @@ SHIFT_RADIUS = 0.01
 class Cloud:
     name: str
     points: np.ndarray          # (H, W, 3) or (N, 3) float32
-    frame: Any = None           # weldseam.cloud.Frame for the extract stage
+    frame: Any = None           # weldseam.cloud.Frame, the extract stage's input
 
     @property
     def organized(self) -> bool:
@@ -92,7 +92,6 @@ class Stages:
         self.ransac = K.RansacParams(distance_threshold=RANSAC_DISTANCE, max_iterations=RANSAC_ITERATIONS)
         self._voxelized: dict[str, np.ndarray] = {}
         self._normals: dict[str, np.ndarray] = {}
-        self._extractor = None
 
     def voxelized(self, cloud: Cloud) -> np.ndarray:
         if cloud.name not in self._voxelized:
@@ -122,8 +121,6 @@ class Stages:
                 self._normals[cloud.name] = self.normals(cloud.points).normals
             nrm = self._normals[cloud.name]
             return lambda: int(np.count_nonzero(self.edges(cloud.points, nrm).labels))
-        if stage == "extract":
-            return "the extract stage is timed by weldseam.seam.bench"
         raise UsageError(f"unknown stage {stage!r}")
 
 
@@ -150,16 +147,17 @@ def main(args: argparse.Namespace) -> int:
             raise InputError("output folder does not exist", Path(args.json).resolve().parent)
     device = resolve_device(args.device)
     stages = list(dict.fromkeys(args.stage or STAGES))
-    clouds = file_clouds(args.cloud) if args.cloud else builtin_clouds()
+    kernel_stages = [s for s in stages if s != "extract"]
+    # The synthetic tabletops (up to 4 M points) are built only for the kernel stages:
+    # the pipeline's own built-in inputs are simulated camera frames.
+    clouds = file_clouds(args.cloud) if args.cloud else (builtin_clouds() if kernel_stages else [])
     bench = Stages(device)
     rows: list[dict[str, Any]] = []
     skipped: list[str] = []
     if "extract" in stages:
         rows += _extract_rows(clouds if args.cloud else None, device, args.repeat)
     for cloud in clouds:
-        for stage in stages:
-            if stage == "extract":
-                continue
+        for stage in kernel_stages:
             prepared = bench.prepare(stage, cloud)
             if isinstance(prepared, str):
                 msg = f"{stage} on {cloud.name}: skipped ({prepared})"

@@ -194,13 +194,19 @@ class DepthDiscontinuities(ChunkedEngine):
         return to_host(out).astype(bool).reshape(h, w)
 
 
-_ENGINES: dict[tuple[str, DepthDiscontinuityParams], DepthDiscontinuities] = {}
+_ENGINES: dict[str, DepthDiscontinuities] = {}
 
 
 def depth_discontinuities(params: DepthDiscontinuityParams, device: str | None = None) -> DepthDiscontinuities:
-    """A shared :class:`DepthDiscontinuities` per device and parameter set (buffers reused per frame)."""
-    key = (resolve_device(device), params)
-    eng = _ENGINES.get(key)
+    """The shared :class:`DepthDiscontinuities` of ``device``, set to ``params``.
+
+    One engine per device, not per parameter set: the focal length changes with every
+    virtual camera of a scan, and an engine per value would keep a frame's buffers
+    alive for each of them.
+    """
+    dev = resolve_device(device)
+    eng = _ENGINES.get(dev)
     if eng is None:
-        eng = _ENGINES[key] = DepthDiscontinuities(params, device)
+        eng = _ENGINES[dev] = DepthDiscontinuities(params, dev)
+    eng.params = params
     return eng

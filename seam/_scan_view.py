@@ -572,10 +572,8 @@ def _to_camera(pose: np.ndarray, p: np.ndarray) -> np.ndarray:
     return (p - pose[:3, 3]) @ pose[:3, :3] if len(p) else np.zeros((0, 3))
 
 
-def _run(frame_points: np.ndarray, intr: CameraIntrinsics, params, device, meta) -> SeamResult:
-    from weldseam.seam.pipeline import SeamExtractor
-
-    return SeamExtractor(params, device=device)(Frame(points=frame_points, intrinsics=intr, **meta))
+def _run(frame_points: np.ndarray, intr: CameraIntrinsics, meta, organized) -> SeamResult:
+    return organized(Frame(points=frame_points, intrinsics=intr, **meta))
 
 
 def _workpiece_summary(result: SeamResult, centre: np.ndarray, n_points: int, half: np.ndarray) -> dict:
@@ -639,7 +637,8 @@ def _rank(result: SeamResult) -> tuple[int, float]:
 
 
 def extract_support_plane(points: np.ndarray, options: ScanOptions, params, device: str | None, timer,
-                          meta: dict) -> ScanResult:
+                          meta: dict, organized) -> ScanResult:
+    """``organized(frame) -> SeamResult``: the organized pipeline, run on each virtual view."""
     max_height = params.table.max_object_height
     up = None if options.up is None else np.asarray(options.up, float) / np.linalg.norm(options.up)
     plane = find_support_plane(points, up, max_height, device)
@@ -673,7 +672,7 @@ def extract_support_plane(points: np.ndarray, options: ScanOptions, params, devi
         timer.lap("organize")
         if view is None:
             return None
-        r = _run(view.grid, view.intrinsics, params, device, meta)
+        r = _run(view.grid, view.intrinsics, meta, organized)
         timer.lap("organized_pipeline")
         for key, v in r.timings_ms.items():
             timer.ms[f"organized.{key}"] = timer.ms.get(f"organized.{key}", 0.0) + v

@@ -85,7 +85,7 @@ def point_spacing(points: np.ndarray, device: str | None) -> float:
 
 
 def _sensor_view(frame: Frame, pts: np.ndarray, camera_to_input: np.ndarray, kind: str, options, params,
-                 device: str, timer, meta):
+                 device: str, timer, meta, organized):
     """The virtual pinhole camera at a known sensor pose (``camera_to_input``, 4 x 4)."""
     from weldseam.seam._scan_view import ScanResult, VirtualView, _map_back, _to_camera
 
@@ -103,10 +103,8 @@ def _sensor_view(frame: Frame, pts: np.ndarray, camera_to_input: np.ndarray, kin
     grid, owner = organize(local, intr)
     index = np.flatnonzero(ok)
     owner = np.where(owner >= 0, index[np.maximum(owner, 0)], -1)
-    from weldseam.seam.pipeline import SeamExtractor
-
-    result = SeamExtractor(params, device=device)(Frame(points=grid, intrinsics=intr, stamp=frame.stamp,
-                                                        seq=frame.seq, frame_id=frame.frame_id))
+    result = organized(Frame(points=grid, intrinsics=intr, stamp=frame.stamp, seq=frame.seq,
+                             frame_id=frame.frame_id))
     timer.lap("organized_pipeline")
     vv = VirtualView(camera_to_input, intr, grid, owner, 0, float(spacing), float(spacing))
     result = _map_back(result, vv, pts, device)
@@ -127,8 +125,11 @@ def _sensor_view(frame: Frame, pts: np.ndarray, camera_to_input: np.ndarray, kin
     return out
 
 
-def extract_unorganized(frame: Frame, params, device: str, timer, meta):
+def extract_unorganized(frame: Frame, params, device: str, timer, meta, organized):
     """Route an unorganized cloud: a virtual camera at the sensor, at the origin or over the support plane.
+
+    ``organized(frame) -> SeamResult`` runs the organized pipeline on each virtual view
+    (the calling extractor's own, so that its kernel engines and buffers serve the views too).
 
     ``frame.meta["scan"]`` (a dict or :class:`~weldseam.seam._scan_view.ScanOptions`) picks the view,
     the up direction and the output frame; ``frame.meta["viewpoint"]`` is the PCD VIEWPOINT.
@@ -147,13 +148,14 @@ def extract_unorganized(frame: Frame, params, device: str, timer, meta):
         if viewpoint_is_identity(viewpoint):
             raise InputError("the sensor view needs a PCD VIEWPOINT other than 0 0 0 1 0 0 0",
                              frame.meta.get("path"))
-        return _sensor_view(frame, pts, quaternion_pose(viewpoint), "sensor", options, params, device, timer, meta)
+        return _sensor_view(frame, pts, quaternion_pose(viewpoint), "sensor", options, params, device, timer, meta,
+                            organized)
     if kind == "origin":
-        return _sensor_view(frame, pts, np.eye(4), "origin", options, params, device, timer, meta)
+        return _sensor_view(frame, pts, np.eye(4), "origin", options, params, device, timer, meta, organized)
     valid = pts[np.isfinite(pts).all(1)]
     if len(valid) < 500:
         from weldseam.seam._scan_view import ScanResult
 
         return ScanResult("no_seam", "too few points for a support plane", timings_ms=timer.total(),
                           view={"kind": "support_plane"}, **meta)
-    return extract_support_plane(valid.astype(np.float64), options, params, device, timer, meta)
+    return extract_support_plane(valid.astype(np.float64), options, params, device, timer, meta, organized)

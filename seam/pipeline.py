@@ -153,7 +153,7 @@ class SeamExtractor:
         if frame.n_valid == 0:
             return SeamResult("no_seam", "the cloud has no valid points", timings_ms=timer.total(), **meta)
         if not frame.organized:
-            return extract_unorganized(frame, self.params, self.device, timer, meta)
+            return extract_unorganized(frame, self.params, self.device, timer, meta, self._extract)
         return self._organized(frame, timer, meta)
 
     # -- organized clouds -------------------------------------------------------------------
