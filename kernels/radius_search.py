@@ -5,6 +5,13 @@ Targets are binned into cubic cells of edge ``r`` and radix-sorted by cell
 keeps the targets with ``|q - t| <= r``. One thread per query (the CPU walks the
 queries in one loop); queries and targets may differ.
 
+Small sets (``Q * T <= BRUTE_FORCE_PAIRS``, the seam pipeline's paths, centres and
+rim pairs: tens to hundreds of points) skip the grid: each query tests every target
+in index order. The grid's fixed cost (a bounding box read back to the host, a radix
+sort and its column tables, about a dozen launches) is then more than the search,
+and on a GPU the readback is a synchronisation. Counts and nearest neighbours are
+the same either way; centroids are sums in another order (float32 rounding).
+
 Centroid shift (the paper's edge cue): for a query ``q`` with neighbours
 ``N(q) = {t : |t - q| <= r}``
 
@@ -32,6 +39,9 @@ wp.set_module_options({"enable_backward": False})  # forward-only kernels: half 
 
 __all__ = ["CentroidShiftParams", "CentroidShiftResult", "CentroidShift", "nearest_neighbor",
            "radius_count"]
+
+BRUTE_FORCE_PAIRS = 1 << 16
+"""Query-target pairs up to which a search tests every pair instead of building a grid."""
 
 
 @dataclass(frozen=True)
@@ -205,6 +215,58 @@ def _radius_query_cells(g: GridView, cell_start: wp.array(dtype=wp.int32), r2: f
 
 
 @wp.kernel(enable_backward=False)
+def _radius_query_all(targets: wp.array(dtype=wp.vec3), n_targets: int, queries: wp.array(dtype=wp.vec3),
+                      r2: float, exclude: int, nearest: int, count: wp.array(dtype=wp.int32),
+                      centroid: wp.array(dtype=wp.vec3), shift: wp.array(dtype=wp.vec3),
+                      shift_norm: wp.array(dtype=float), best_dist: wp.array(dtype=float),
+                      best_idx: wp.array(dtype=wp.int32), n: int, chunk: int):
+    # _radius_query without the grid: every target, in index order (a strict ``<``
+    # keeps the lower index on ties). NaN targets fail ``d2 <= r2`` and drop out.
+    # (No max_nn cap: its result depends on the grid's visiting order.)
+    t = wp.tid()
+    i = t * chunk
+    end = wp.min(n, i + chunk)
+    while i < end:
+        q = queries[i]
+        cnt = int(0)
+        s = wp.vec3(0.0, 0.0, 0.0)
+        bd = float(FLT_MAX)
+        bi = int(-1)
+        if finite3(q):
+            for j in range(n_targets):
+                d = targets[j] - q
+                d2 = wp.dot(d, d)
+                inside = d2 <= r2
+                if exclude == 1:
+                    inside = inside and j != i
+                if exclude == 2:
+                    inside = inside and d2 > 0.0
+                if nearest != 0:
+                    better = inside and d2 < bd
+                    bd = wp.where(better, d2, bd)
+                    bi = wp.where(better, j, bi)
+                if inside:  # (a NaN target's d would poison a branch-free sum)
+                    cnt += 1
+                    s += d
+        count[i] = cnt
+        if cnt > 0:
+            m = s / float(cnt)
+            centroid[i] = q + m
+            shift[i] = m
+            shift_norm[i] = wp.length(m)
+        else:
+            centroid[i] = wp.vec3(wp.nan, wp.nan, wp.nan)
+            shift[i] = wp.vec3(0.0, 0.0, 0.0)
+            shift_norm[i] = 0.0
+        if bi >= 0:
+            best_dist[i] = wp.sqrt(bd)
+        else:
+            best_dist[i] = wp.inf
+        best_idx[i] = bi
+        i += 1
+
+
+@wp.kernel(enable_backward=False)
 def _nan_queries(queries: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32),
                  centroid: wp.array(dtype=wp.vec3), shift: wp.array(dtype=wp.vec3),
                  shift_norm: wp.array(dtype=float), best_dist: wp.array(dtype=float),
@@ -237,7 +299,10 @@ class _Engine(ChunkedEngine):
         q_d = to_device(c, "queries", as_points(queries, "queries"), wp.vec3)
         t_d = q_d if targets is None else to_device(c, "targets", as_points(targets, "targets"), wp.vec3)
         nq = int(q_d.shape[0])
-        self.grid.build(t_d, float(radius))
+        nt = int(t_d.shape[0])
+        brute = nq * nt <= BRUTE_FORCE_PAIRS and max_nn == 0
+        if not brute:
+            self.grid.build(t_d, float(radius))
         out = {
             "count": c.get("count", nq, wp.int32), "centroid": c.get("centroid", nq, wp.vec3),
             "shift": c.get("shift", nq, wp.vec3), "shift_norm": c.get("shift_norm", nq, float),
@@ -245,7 +310,11 @@ class _Engine(ChunkedEngine):
         }
         r2 = float(np.float32(radius) * np.float32(radius))
         outs = [out["count"], out["centroid"], out["shift"], out["shift_norm"], out["distance"], out["index"]]
-        if nq and targets is None:
+        if nq and brute:
+            chunk = chunk_size("cuda" if self.parallel else self.device, nq)
+            wp.launch(_radius_query_all, dim=(nq + chunk - 1) // chunk, device=self.device,
+                      inputs=[t_d, nt, q_d, r2, int(exclude), int(nearest), *outs, nq, chunk])
+        elif nq and targets is None:
             # Same set: query cell by cell (finite queries), then mark the NaN ones.
             starts, n_cells = self.grid.cells()
             if n_cells:

@@ -8,6 +8,7 @@ from scipy.spatial import cKDTree
 
 from _kernels_common import DEVICES, random_cloud, small_tabletop
 from weldseam.kernels import CentroidShift, CentroidShiftParams, nearest_neighbor, radius_count, voxel_downsample
+from weldseam.kernels.radius_search import BRUTE_FORCE_PAIRS
 from weldseam.kernels._reference_radius_search import centroid_shift_reference, nearest_neighbor_reference
 
 
@@ -59,6 +60,23 @@ def test_nearest_neighbor_matches_reference_with_nan_and_ties():
     np.testing.assert_allclose(dist[idx >= 0], d_ref[i_ref >= 0], atol=1e-7)
 
 
+@pytest.mark.parametrize("parallel", [False, True], ids=["cpu-plan", "cuda-plan"])
+def test_small_sets_match_reference(parallel):
+    """Paths and rim pairs (tens to hundreds of points) are searched pair by pair, without a grid."""
+    q = random_cloud(60, 20)
+    t = random_cloud(200, 21)
+    assert len(q) * len(t) <= BRUTE_FORCE_PAIRS
+    for exclude in (False, True):
+        cs = CentroidShift(CentroidShiftParams(0.08, exclude_self=exclude), "cpu", _parallel=parallel)
+        _check_shift(cs(q, t), centroid_shift_reference(q, t, 0.08, exclude, same_set=False))
+        _check_shift(cs(t), centroid_shift_reference(t, t, 0.08, exclude, same_set=True))
+        assert cs._engine.grid.n == 0  # no grid was built
+    dist, idx = nearest_neighbor(q, t, 0.08, "cpu")
+    d_ref, i_ref = nearest_neighbor_reference(q, t, 0.08)
+    assert (idx == i_ref).all() and (idx >= 0).any() and (idx < 0).any()
+    np.testing.assert_allclose(dist[idx >= 0], d_ref[idx >= 0], atol=1e-6)
+
+
 def test_far_targets_use_hashed_columns():
     q = random_cloud(1500, 14)
     t = random_cloud(3000, 15)
@@ -99,3 +117,8 @@ def test_cpu_and_cuda_agree():
     da, ia = nearest_neighbor(v[::3], v[1::3], 0.01, "cpu")
     db, ib = nearest_neighbor(v[::3], v[1::3], 0.01, "cuda:0")
     assert (ia == ib).all()
+    small_q, small_t = v[:40], v[40:400]  # the pair-by-pair plan
+    da, ia = nearest_neighbor(small_q, small_t, 0.05, "cpu")
+    db, ib = nearest_neighbor(small_q, small_t, 0.05, "cuda:0")
+    assert (ia == ib).all() and (ia >= 0).any()
+    np.testing.assert_allclose(da, db, atol=1e-6)
