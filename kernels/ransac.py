@@ -407,6 +407,23 @@ def _inliers(points: wp.array(dtype=wp.vec3), normals: wp.array(dtype=wp.vec3), 
         wp.atomic_add(sums, 9, m22)
 
 
+@wp.kernel(enable_backward=False)
+def _best_hypothesis(models: wp.array(dtype=wp.float64), valid: wp.array(dtype=wp.int32),
+                     scores: wp.array(dtype=wp.int32), count: int, best: wp.array(dtype=wp.float64)):
+    # One thread: the round's best valid hypothesis (the first of equal scores, as
+    # np.argmax), packed as [score, 7 coefficients] so the host reads one array a round.
+    bs = int(-1)
+    bj = int(0)
+    for j in range(count):
+        sc = wp.where(valid[j] == 1, scores[j], -1)
+        if sc > bs:
+            bs = sc
+            bj = j
+    best[0] = wp.float64(bs)
+    for k in range(NCOEF):
+        best[1 + k] = models[bj * NCOEF + k]
+
+
 # ----------------------------------------------------------------------------- host side
 
 class _Engine(ChunkedEngine):
@@ -473,11 +490,12 @@ class _Engine(ChunkedEngine):
             blocks = -(-n_sub // per_thread)
             self._launch(_score, count * blocks, [models, valid, k_id, sub_p, sub_n, n_sub, int(use_normals), weight,
                                                   thr, per_thread, scores])
-            sc = np.where(valid.numpy() == 1, scores.numpy(), -1)
-            j = int(np.argmax(sc))
-            if sc[j] > best_score:
-                best_score = int(sc[j])
-                best_model = models.numpy()[j * NCOEF:j * NCOEF + nk].copy()
+            best = c.get("best", 1 + NCOEF, wp.float64)
+            wp.launch(_best_hypothesis, dim=1, inputs=[models, valid, scores, count, best], device=self.device)
+            packed = best.numpy()
+            if int(packed[0]) > best_score:
+                best_score = int(packed[0])
+                best_model = packed[1:1 + nk].copy()
             done += count
             if best_score > 0:
                 w = best_score / n_sub
