@@ -1,7 +1,9 @@
 """NumPy reference of :mod:`weldseam.kernels.ransac` (the tests' oracle).
 
 Hypotheses, subsample and scoring follow exactly the schedule described in
-:mod:`weldseam.kernels.ransac`, so kernel and reference draw the same samples.
+:mod:`weldseam.kernels.ransac`, so kernel and reference draw the same samples;
+this module implements that specification on its own (constants, hash, models,
+refinement), sharing no code with the kernel module it checks.
 """
 
 from __future__ import annotations
@@ -153,7 +155,16 @@ def models_from_samples(kind, p, n):
 # ---------------------------------------------------------------- refinement (float64)
 
 def refine(kind: str, model: np.ndarray, p: np.ndarray, n: np.ndarray | None) -> np.ndarray:
-    """Least-squares refit of ``model`` to its inliers ``p`` (float64)."""
+    """Least-squares refit of ``model`` to its inliers ``p`` (float64).
+
+    Plane: PCA. Sphere and cylinder: scipy's Levenberg-Marquardt (MINPACK) on the
+    geometric residuals, an optimiser independent of the kernel module's Gauss-Newton;
+    both reach the same least-squares minimum. The cylinder is parametrised about the
+    initial model (axis tilt and axis-point shift along two normals of the axis, radius),
+    which leaves no free direction for the optimiser.
+    """
+    from scipy.optimize import least_squares
+
     p = p.astype(np.float64)
     if kind == "plane":
         if len(p) < 3:
@@ -165,49 +176,30 @@ def refine(kind: str, model: np.ndarray, p: np.ndarray, n: np.ndarray | None) ->
         if nrm @ model[:3] < 0:
             nrm = -nrm
         return np.array([*nrm, -nrm @ c])
+    tight = dict(method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=2000)
     if kind == "sphere":
         if len(p) < 4:
             return model
-        c, r = model[:3].astype(np.float64), float(model[3])
-        for _ in range(10):  # Gauss-Newton on |p - c| - r
-            v = p - c
-            dist = np.linalg.norm(v, axis=1)
-            ok = dist > 1e-12
-            jac = np.concatenate([-v[ok] / dist[ok, None], -np.ones((ok.sum(), 1))], axis=1)
-            res = dist[ok] - r
-            step, *_ = np.linalg.lstsq(jac, -res, rcond=None)
-            c, r = c + step[:3], r + step[3]
-            if np.abs(step).max() < 1e-10:
-                break
-        return np.array([*c, abs(r)])
-    # cylinder: Gauss-Newton on (point, axis, r) with the axis kept unit
+        fit = least_squares(lambda x: np.linalg.norm(p - x[:3], axis=1) - x[3], np.asarray(model, np.float64), **tight)
+        return np.array([*fit.x[:3], abs(fit.x[3])])
     if len(p) < 5:
         return model
-    pt, ax, r = model[:3].astype(np.float64), model[3:6].astype(np.float64), float(model[6])
-    ax = ax / np.linalg.norm(ax)
-    for _ in range(15):
-        pt = pt + ((p.mean(axis=0) - pt) @ ax) * ax  # keep the axis point near the inliers
-        u = np.cross(ax, [1.0, 0, 0] if abs(ax[0]) < 0.9 else [0, 1.0, 0])
-        u /= np.linalg.norm(u)
-        w = np.cross(ax, u)
+    ax0 = model[3:6] / np.linalg.norm(model[3:6])
+    u = np.cross(ax0, [1.0, 0, 0] if abs(ax0[0]) < 0.9 else [0, 1.0, 0])
+    u /= np.linalg.norm(u)
+    w = np.cross(ax0, u)
+
+    def unpack(x):
+        ax = ax0 + x[0] * u + x[1] * w
+        return model[:3] + x[2] * u + x[3] * w, ax / np.linalg.norm(ax), x[4]
+
+    def residuals(x):
+        pt, ax, r = unpack(x)
         v = p - pt
-        perp = v - (v @ ax)[:, None] * ax
-        dist = np.linalg.norm(perp, axis=1)
-        ok = dist > 1e-12
-        e = perp[ok] / dist[ok, None]
-        along = (v[ok] @ ax)
-        # d dist / d(point shift along u, w) = -e.u, -e.w ; d/d(axis tilt along u, w) = -along e.u, -along e.w
-        jac = np.stack([-(e @ u), -(e @ w), -along * (e @ u), -along * (e @ w), -np.ones(ok.sum())], axis=1)
-        res = dist[ok] - r
-        step, *_ = np.linalg.lstsq(jac, -res, rcond=None)
-        pt = pt + step[0] * u + step[1] * w
-        ax = ax + step[2] * u + step[3] * w
-        ax /= np.linalg.norm(ax)
-        r += step[4]
-        if np.abs(step).max() < 1e-10:
-            break
-    if ax @ model[3:6] < 0:
-        ax = -ax
+        return np.linalg.norm(v - np.outer(v @ ax, ax), axis=1) - r
+
+    fit = least_squares(residuals, np.array([0.0, 0.0, 0.0, 0.0, float(model[6])]), **tight)
+    pt, ax, r = unpack(fit.x)
     return np.array([*pt, *ax, abs(r)])
 
 

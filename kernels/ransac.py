@@ -39,7 +39,6 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels import _reference_ransac as R
 from weldseam.kernels._arrays import ChunkedEngine, as_points, to_device, to_host
 from weldseam.kernels._funcs import finite3
 from weldseam.kernels.device import resolve_device, warp
@@ -122,6 +121,9 @@ class RansacResult:
 
 KIND = {"plane": 0, "sphere": 1, "cylinder": 2}
 NCOEF = 7  # model slots per hypothesis (the cylinder's 7; planes and spheres use 4)
+SAMPLE_SIZE = {"plane": 3, "sphere": 4, "cylinder": 2}  # points (with normals: cylinder) per hypothesis
+BATCHES = (32, 64, 128)  # hypotheses per round: 32, then 64, then 128 every later round
+SCORE_POINTS = 2048  # evenly strided candidates that score the hypotheses
 
 
 _PCG_INC = wp.constant(wp.uint32(2891336453))
@@ -214,11 +216,12 @@ def _gather_subset(points: wp.array(dtype=wp.vec3), normals: wp.array(dtype=wp.v
 
 @wp.kernel(enable_backward=False)
 def _hypotheses(points: wp.array(dtype=wp.vec3), normals: wp.array(dtype=wp.vec3), cand: wp.array(dtype=wp.int32),
-                m: int, kind: int, seed_hash: wp.uint32, first: int, radius_min: wp.float64,
+                m: int, kind: int, seed: wp.uint32, first: int, radius_min: wp.float64,
                 radius_max: wp.float64, use_axis: int, axis: wp.vec3d, eps_angle: wp.float64,
                 models: wp.array(dtype=wp.float64), valid: wp.array(dtype=wp.int32), n: int, chunk: int):
     # One hypothesis per element: hash-drawn samples -> model coefficients (float64).
     t = wp.tid()
+    seed_hash = _pcg(seed)
     h = t * chunk
     end = wp.min(n, h + chunk)
     while h < end:
@@ -450,7 +453,7 @@ class _Engine(ChunkedEngine):
         else:
             m_d = c.get("mask_dummy", 1, wp.uint8)
         k_id = KIND[kind]
-        s = R.SAMPLE_SIZE[kind]
+        s = SAMPLE_SIZE[kind]
         nk = 7 if kind == "cylinder" else 4
         inl = c.zeros("inliers", n_all, wp.uint8)
         none = RansacResult(np.full(nk, np.nan), np.zeros(n_all, bool), 0, 0.0, 0)
@@ -466,7 +469,7 @@ class _Engine(ChunkedEngine):
             return none
         cand = c.get("cand", m, wp.int32)
         self._launch(_compact_candidates, n_all, [flag, incl, cand])
-        n_sub = min(m, R.SCORE_POINTS)
+        n_sub = min(m, SCORE_POINTS)
         sub_p = c.get("sub_p", n_sub, wp.vec3d)
         sub_n = c.get("sub_n", n_sub if use_normals else 1, wp.vec3d)
         self._launch(_gather_subset, n_sub, [p_d, n_d, int(use_normals), cand, m, sub_p, sub_n])
@@ -474,16 +477,16 @@ class _Engine(ChunkedEngine):
         weight = wp.float64(prm.normal_distance_weight)
         thr = wp.float64(prm.distance_threshold)
         axis = wp.vec3d(*(prm.axis or (0.0, 0.0, 1.0)))
-        seed_hash = wp.uint32(int(R.pcg_hash(np.uint64(prm.seed & 0xFFFFFFFF))))
+        seed = wp.uint32(prm.seed & 0xFFFFFFFF)
         per_thread = 256
         best_score, best_model, done, rnd = -1, None, 0, 0
         needed = prm.max_iterations
         while done < min(needed, prm.max_iterations):
-            count = min(R.batch_size(rnd), prm.max_iterations - done)
+            count = min(BATCHES[min(rnd, len(BATCHES) - 1)], prm.max_iterations - done)
             rnd += 1
             models = c.get("models", count * NCOEF, wp.float64)
             valid = c.get("valid", count, wp.int32)
-            self._launch(_hypotheses, count, [p_d, n_d, cand, m, k_id, seed_hash, done, wp.float64(prm.radius_min),
+            self._launch(_hypotheses, count, [p_d, n_d, cand, m, k_id, seed, done, wp.float64(prm.radius_min),
                                               wp.float64(min(prm.radius_max, 1e300)), int(prm.axis is not None),
                                               axis, wp.float64(prm.eps_angle), models, valid])
             scores = c.zeros("scores", count, wp.int32)
@@ -549,7 +552,58 @@ class _Engine(ChunkedEngine):
         if not inl.any():
             return model
         pts = pts_host if pts_host is not None else p_d.numpy().reshape(-1, 3)
-        return R.refine(kind, np.asarray(model, np.float64), pts[inl], None)
+        return _gauss_newton(kind, np.asarray(model, np.float64), pts[inl].astype(np.float64))
+
+
+def _gauss_newton(kind: str, model: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Least-squares refit of a sphere or cylinder ``model`` to its inliers ``p (n, 3)`` float64.
+
+    Gauss-Newton on the geometric residuals ``| |p - c| - r |`` (sphere; unknowns c, r) or
+    ``| dist(p, axis) - r |`` (cylinder; the axis point moves across the axis along ``u, w``,
+    the axis tilts along ``u, w``, plus r), stopping when every step is below 1e-10.
+    The cylinder's axis point is kept at the foot of the inliers' mean on the axis.
+    """
+    if kind == "sphere":
+        if len(p) < 4:
+            return model
+        c, r = model[:3].copy(), float(model[3])
+        for _ in range(10):
+            v = p - c
+            dist = np.sqrt((v * v).sum(axis=1))
+            ok = dist > 1e-12
+            jac = np.concatenate([-v[ok] / dist[ok, None], -np.ones((int(ok.sum()), 1))], axis=1)
+            step, *_ = np.linalg.lstsq(jac, r - dist[ok], rcond=None)
+            c, r = c + step[:3], r + step[3]
+            if np.abs(step).max() < 1e-10:
+                break
+        return np.array([*c, abs(r)])
+    if len(p) < 5:
+        return model
+    pt, ax, r = model[:3].copy(), model[3:6] / np.linalg.norm(model[3:6]), float(model[6])
+    for _ in range(15):
+        pt = pt + ((p.mean(axis=0) - pt) @ ax) * ax
+        u = np.cross(ax, [1.0, 0.0, 0.0] if abs(ax[0]) < 0.9 else [0.0, 1.0, 0.0])
+        u /= np.linalg.norm(u)
+        w = np.cross(ax, u)
+        v = p - pt
+        along = v @ ax
+        perp = v - along[:, None] * ax
+        dist = np.sqrt((perp * perp).sum(axis=1))
+        ok = dist > 1e-12
+        e = perp[ok] / dist[ok, None]
+        eu, ew, a = e @ u, e @ w, along[ok]
+        # d dist / d(axis point along u, w) = -e.u, -e.w; d / d(axis tilt along u, w) = -along e.u, -along e.w
+        jac = np.stack([-eu, -ew, -a * eu, -a * ew, -np.ones(int(ok.sum()))], axis=1)
+        step, *_ = np.linalg.lstsq(jac, r - dist[ok], rcond=None)
+        pt = pt + step[0] * u + step[1] * w
+        ax = ax + step[2] * u + step[3] * w
+        ax /= np.linalg.norm(ax)
+        r += step[4]
+        if np.abs(step).max() < 1e-10:
+            break
+    if ax @ model[3:6] < 0:
+        ax = -ax
+    return np.array([*pt, *ax, abs(r)])
 
 
 _ENGINES: dict[str, _Engine] = {}

@@ -86,7 +86,13 @@ def test_same_hypotheses_and_model_as_the_reference(parallel):
                                                  prm.seed, prm.probability, prm.normal_distance_weight,
                                                  prm.radius_min, prm.radius_max, prm.axis, prm.eps_angle)
         assert res.iterations == iters
-        np.testing.assert_allclose(res.model, model, atol=1e-7)
+        if kind == "cylinder":  # the same axis line and radius (a point anywhere on the axis will do)
+            assert abs(res.model[3:6] @ model[3:6]) > 1 - 1e-12
+            off = res.model[:3] - model[:3]
+            assert np.linalg.norm(off - (off @ model[3:6]) * model[3:6]) < 1e-7
+            assert abs(res.model[6] - model[6]) < 1e-7
+        else:
+            np.testing.assert_allclose(res.model, model, atol=1e-7)
         assert (res.inliers != inliers).sum() <= 2
 
 
