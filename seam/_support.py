@@ -21,6 +21,7 @@ import numpy as np
 from weldseam.kernels import OrganizedComponentParams, RansacParams, fit_plane, organized_components
 from weldseam.kernels.depth_discontinuities import DepthDiscontinuityParams, depth_discontinuities
 from weldseam.kernels.plane_height import GROW, OVER, SEED, TABLE, PlaneHeight, PlaneHeightParams
+from weldseam.seam._roi import workpiece_roi
 
 
 @dataclass(frozen=True)
@@ -145,12 +146,18 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
         flags = plane_height.over(*outline)
         grow = (flags & OVER) != 0
     seed = (flags & SEED) != 0
-    comps = organized_components(points, grow, OrganizedComponentParams(distance_threshold=0.0,
-                                 depth_factor=0.02, connectivity=8), device=device)
-    labels = comps.labels
-    seeded = np.zeros(max(len(comps.sizes), 1), dtype=bool)
-    seeded[labels[seed & (labels >= 0)]] = True
-    objects = (labels >= 0) & seeded[np.maximum(labels, 0)]
+    # Components only where something grows: its bounding box holds every union
+    # (pixels outside it are not nodes), a few per cent of the frame.
+    box = workpiece_roi(grow, 0)
+    if box is None:
+        objects = np.zeros_like(grow)
+    else:
+        comps = organized_components(box.crop(points), box.crop(grow), OrganizedComponentParams(
+                                     distance_threshold=0.0, depth_factor=0.02, connectivity=8), device=device)
+        labels = comps.labels
+        seeded = np.zeros(max(len(comps.sizes), 1), dtype=bool)
+        seeded[labels[box.crop(seed) & (labels >= 0)]] = True
+        objects = box.paste((labels >= 0) & seeded[np.maximum(labels, 0)])
     return Support(plane=plane, noise_k=k, height=height, table_mask=table & ~objects, object_mask=objects)
 
 
