@@ -7,6 +7,8 @@ keeps its device buffers between calls of similar size, and returns numpy.
 - :mod:`~weldseam.kernels.voxel_grid`: ``VoxelGrid`` / ``voxel_downsample``
 - :mod:`~weldseam.kernels.radius_search`: ``CentroidShift``, ``nearest_neighbor``, ``radius_count``
 - :mod:`~weldseam.kernels.label_proximity`: ``LabelProximity``
+- :mod:`~weldseam.kernels.plane_fit`: ``PlaneFit`` (band refit and noise scale of a plane)
+- :mod:`~weldseam.kernels.plane_height`: ``PlaneHeight`` (height classes above a plane)
 - :mod:`~weldseam.kernels.normals`: ``NormalEstimation`` / ``estimate_normals``
 - :mod:`~weldseam.kernels.edges`: ``OrganizedEdgeDetection`` / ``detect_edges``
 - :mod:`~weldseam.kernels.ransac`: ``fit_plane``, ``fit_sphere``, ``fit_cylinder``
@@ -32,6 +34,7 @@ _EXPORTS = {
     "EDGELABEL_OCCLUDING": "edges", "EDGELABEL_RGB_CANNY": "edges", "EdgeParams": "edges", "EdgeResult": "edges",
     "OrganizedEdgeDetection": "edges", "detect_edges": "edges",
     "LabelProximity": "label_proximity",
+    "PlaneFit": "plane_fit", "PlaneHeight": "plane_height", "PlaneHeightParams": "plane_height",
     "NormalEstimation": "normals", "NormalParams": "normals", "NormalResult": "normals",
     "estimate_normals": "normals",
     "CentroidShift": "radius_search", "CentroidShiftParams": "radius_search",
@@ -60,6 +63,8 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
                                         EDGELABEL_OCCLUDING, EDGELABEL_RGB_CANNY, EdgeParams, EdgeResult,
                                         OrganizedEdgeDetection, detect_edges)
     from weldseam.kernels.label_proximity import LabelProximity
+    from weldseam.kernels.plane_fit import PlaneFit
+    from weldseam.kernels.plane_height import PlaneHeight, PlaneHeightParams
     from weldseam.kernels.normals import NormalEstimation, NormalParams, NormalResult, estimate_normals
     from weldseam.kernels.radius_search import (CentroidShift, CentroidShiftParams, CentroidShiftResult,
                                                 centroid_shift, nearest_neighbor, radius_count)
@@ -71,7 +76,8 @@ __all__ = [
     "EDGELABEL_HIGH_CURVATURE", "EDGELABEL_NAN_BOUNDARY", "EDGELABEL_OCCLUDED", "EDGELABEL_OCCLUDING",
     "EDGELABEL_RGB_CANNY", "EdgeParams", "EdgeResult", "EuclideanClusterExtraction", "LabelProximity", "NormalEstimation",
     "NormalParams", "NormalResult", "OrganizedComponentParams", "OrganizedComponentResult",
-    "OrganizedConnectedComponents", "OrganizedEdgeDetection", "RansacParams", "RansacResult", "VoxelGrid",
+    "OrganizedConnectedComponents", "OrganizedEdgeDetection", "PlaneFit", "PlaneHeight", "PlaneHeightParams",
+    "RansacParams", "RansacResult", "VoxelGrid",
     "VoxelGridParams", "VoxelResult", "centroid_shift", "cuda_available", "detect_edges", "estimate_normals", "euclidean_clusters",
     "fit_cylinder", "fit_plane", "fit_sphere", "nearest_neighbor", "organized_components", "radius_count",
     "resolve_device", "voxel_downsample",

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from weldseam.kernels import OrganizedComponentParams, RansacParams, fit_plane, organized_components
+from weldseam.kernels import OrganizedComponentParams, PlaneFit, RansacParams, fit_plane, organized_components
 from weldseam.kernels.depth_discontinuities import DepthDiscontinuityParams, depth_discontinuities
 from weldseam.kernels.plane_height import GROW, OVER, SEED, TABLE, PlaneHeight, PlaneHeightParams
 from weldseam.seam._roi import workpiece_roi
@@ -35,15 +35,6 @@ class Support:
     height: np.ndarray
     table_mask: np.ndarray
     object_mask: np.ndarray
-
-
-def _refit(points: np.ndarray) -> np.ndarray:
-    """Least-squares plane: the smallest eigenvector of the 3 x 3 covariance."""
-    c = points.mean(axis=0)
-    q = points - c
-    _, vecs = np.linalg.eigh(q.T @ q)
-    n = vecs[:, 0]
-    return np.array([n[0], n[1], n[2], -n @ c])
 
 
 def _support_plane(points: np.ndarray, threshold: float, iterations: int, device: str | None,
@@ -88,11 +79,11 @@ def plane_height_params(table) -> PlaneHeightParams:
 
 
 def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | None,
-                 plane_height: PlaneHeight) -> Support | None:
+                 plane_height: PlaneHeight, plane_fit: PlaneFit) -> Support | None:
     """Fit the table plane of an organized cloud ``points (H, W, 3)``; None if there is none.
 
-    ``plane_height`` (its thresholds from ``params.table``) classifies the pixels by their
-    height above the plane found."""
+    ``plane_fit`` refits the RANSAC plane and measures the noise; ``plane_height`` (its
+    thresholds from ``params.table``) classifies the pixels by their height above it."""
     # The table dominates the IMAGE, not 3-D space (a far floor has more square metres
     # in view): RANSAC runs on a uniform pixel subsample, not on voxels.
     step = max(1, int(np.sqrt(valid.size / 20000)))
@@ -106,29 +97,20 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
                            params.table.rival_fraction)
     if plane is None:
         return None
-    # The refits and the noise estimate need tens of thousands of points, not all of them.
+    # The refits and the noise estimate need tens of thousands of points, not all of them:
+    # every ``fine``-th row and column, reduced on the device (kernels.plane_fit).
     fine = max(1, int(np.sqrt(valid.size / 40000)))
-    p64 = points[::fine, ::fine][valid[::fine, ::fine]].astype(np.float64)
     for _ in range(2):
-        h = p64 @ plane[:3] + plane[3]
-        near = np.abs(h) < thr0
-        if near.sum() < 100:
+        count, plane = plane_fit.refit(points, valid, plane, stride=fine, band=thr0)
+        if count < 100:
             return None
-        plane = _refit(p64[near])
-        if plane[3] < 0:
-            plane = -plane
-    h = p64 @ plane[:3] + plane[3]
-    zz = p64[:, 2]
-    near = np.abs(h) < thr0
-    k = 1.4826 * float(np.median(np.abs(h[near]) / (zz[near] ** 2)))
-    k = max(k, 2e-4)  # 0.2 mm at 1 m: no real sensor is better
+    count, r_median = plane_fit.noise_scale(points, valid, plane, fine, thr0)
+    if count < 100:
+        return None
+    k = max(1.4826 * r_median, 2e-4)  # 0.2 mm at 1 m: no real sensor is better
     if not params.table.distance_threshold:
         # Final inlier band from the measured noise.
-        thr = np.maximum(3.0 * k * zz ** 2, 0.002)
-        near = np.abs(h) < thr
-        plane = _refit(p64[near])
-        if plane[3] < 0:
-            plane = -plane
+        _, plane = plane_fit.refit(points, valid, plane, stride=fine, band_k=3.0 * k, band_min=0.002)
     height, flags = plane_height.classify(points, valid, plane.astype(np.float32), k)
     table = (flags & TABLE) != 0
     # Only what stands ON the table: above the table's outline, not beyond its far edge.

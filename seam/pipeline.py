@@ -47,8 +47,8 @@ from threadpoolctl import ThreadpoolController
 
 from weldseam.cloud.frame import CameraIntrinsics, Frame
 from weldseam.cloud.pixels import dilate
-from weldseam.kernels import (EDGELABEL_HIGH_CURVATURE, EdgeParams, LabelProximity, NormalParams, detect_edges,
-                              estimate_normals, nearest_neighbor, resolve_device)
+from weldseam.kernels import (EDGELABEL_HIGH_CURVATURE, EdgeParams, LabelProximity, NormalParams, PlaneFit,
+                              detect_edges, estimate_normals, nearest_neighbor, resolve_device)
 from weldseam.seam._confidence import contact_confidence, interface_evidence
 from weldseam.seam._contact import find_contact
 from weldseam.seam._interface import mutual_pairs, rim_candidates, rim_proper
@@ -139,6 +139,7 @@ class SeamExtractor:
         # Kernel engines this extractor owns: their device buffers are reused frame after frame.
         self._proximity = LabelProximity(self.device)
         self._plane_height = PlaneHeight(plane_height_params(self.params.table), self.device)
+        self._plane_fit = PlaneFit(self.device)
         # The frame's few small products must not wake a BLAS pool: on a 2-core cell PC its
         # second, spinning thread fights the camera and robot nodes for the other core.
         self._blas = ThreadpoolController()
@@ -175,7 +176,7 @@ class SeamExtractor:
         timer.lap("flying_pixels")
 
         # Branch 1: the table and what stands on it.
-        support = find_support(points, valid, p, self.device, self._plane_height)
+        support = find_support(points, valid, p, self.device, self._plane_height, self._plane_fit)
         timer.lap("support_plane")
         if support is None:
             return fail("no support plane (table) in view")
