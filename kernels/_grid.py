@@ -89,6 +89,14 @@ def _pack_box(lo: wp.array(dtype=wp.vec3), hi: wp.array(dtype=wp.vec3), count: w
     box[6] = wp.float64(count[0])
 
 
+@wp.kernel(enable_backward=False)
+def _empty_box(lo: wp.array(dtype=wp.vec3), hi: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32)):
+    # One launch instead of three fills (each a launch's worth of host work on the CPU).
+    lo[0] = wp.vec3(FLT_MAX, FLT_MAX, FLT_MAX)
+    hi[0] = wp.vec3(-FLT_MAX, -FLT_MAX, -FLT_MAX)
+    count[0] = 0
+
+
 def bounding_box(engine: ChunkedEngine, points: Any, n: int, gpu_chunk: int = 256
                  ) -> tuple[np.ndarray, np.ndarray, int]:
     """``(lo (3,), hi (3,), count)`` of the finite ones among the first ``n`` points (a
@@ -96,9 +104,8 @@ def bounding_box(engine: ChunkedEngine, points: Any, n: int, gpu_chunk: int = 25
     c = engine.cache
     lo = c.get("box.lo", 1, wp.vec3)
     hi = c.get("box.hi", 1, wp.vec3)
-    cnt = c.zeros("box.count", 1, wp.int32)
-    lo.fill_(wp.vec3(FLT_MAX, FLT_MAX, FLT_MAX))
-    hi.fill_(wp.vec3(-FLT_MAX, -FLT_MAX, -FLT_MAX))
+    cnt = c.get("box.count", 1, wp.int32)
+    wp.launch(_empty_box, dim=1, inputs=[lo, hi, cnt], device=engine.device)
     engine._launch(extent_kernel, n, [points, lo, hi, cnt], gpu_chunk=gpu_chunk)
     box = c.get("box", 7, wp.float64)
     wp.launch(_pack_box, dim=1, inputs=[lo, hi, cnt, box], device=engine.device)
