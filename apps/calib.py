@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 import math
-from typing import Any
+import sys
+from typing import Any, Callable
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -79,9 +80,7 @@ def run_collect(args: argparse.Namespace) -> int:
 
     if args.sim == bool(args.controller):
         raise UsageError("calib collect: give either --sim or --controller trio-modbus --host HOST")
-    from weldseam.calib._collect import SimCell, collect_sim, stderr_progress
-    from weldseam.calib._data import write_data
-    from weldseam.calib._target import HexagonTarget
+    from weldseam.calib import HexagonTarget, SimCell, collect_sim, write_data
 
     target = HexagonTarget(args.circumradius, args.thickness)   # refuses absurd sizes
     if args.sim:
@@ -91,7 +90,7 @@ def run_collect(args: argparse.Namespace) -> int:
     else:
         if not args.host:
             raise UsageError("calib collect: --controller trio-modbus needs --host HOST")
-        from weldseam.calib._collect import ZenohFrames, collect_jog
+        from weldseam.calib import collect_jog
         from weldseam.robot import open_controller
 
         controller = open_controller(f"trio-modbus://{args.host}:{args.port}")
@@ -121,11 +120,74 @@ def _median(values: list[float]) -> float:
     return v[len(v) // 2] if v else math.nan
 
 
+# --- progress lines, and a real cell's camera for collect --controller (frames off the graph) --
+# (the calibration package itself knows no graph: collect_jog takes any frame source)
+
+def stderr_progress() -> Callable[[str], None] | None:
+    """A progress printer when stderr is a terminal, else None."""
+    if not sys.stderr.isatty():
+        return None
+    return lambda line: print(line, file=sys.stderr, flush=True)
+
+
+class ZenohFrames:
+    """The newest frame the camera node publishes on ``key`` (a ``weldseam/frame`` message).
+
+    ``connect``: Zenoh endpoints of the cell (e.g. ``tcp/192.168.1.10:7447``);
+    empty to find the graph's peers on this host.
+    """
+
+    def __init__(self, key: str, connect: tuple[str, ...] = ()):
+        import threading
+
+        from weldseam.graph import ZenohSettings, open_session
+
+        self.key = key
+        self._cond = threading.Condition()
+        self._latest: tuple[int, bytes] | None = None
+        self._count = 0
+        self._session = open_session(ZenohSettings(mode="peer", connect=tuple(connect), shm=False))
+        self._sub = self._session.declare_subscriber(key, self._on_sample)
+
+    def _on_sample(self, sample) -> None:
+        with self._cond:
+            self._count += 1
+            self._latest = (self._count, sample.payload.to_bytes())
+            self._cond.notify_all()
+
+    def next_frame(self, timeout: float = 5.0) -> Frame:
+        """The first frame published after this call (so it shows the pose the robot is at now)."""
+        import time
+
+        from weldseam.errors import InputError
+        from weldseam.graph.message import MessageError, decode, message_to_frame
+
+        with self._cond:
+            after = self._count
+            deadline = time.monotonic() + timeout
+            while self._count <= after:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise InputError(f"no camera frame on {self.key!r} for {timeout:g} s "
+                                     "(is the camera node running? --camera-key, --connect)")
+                self._cond.wait(left)
+            _, payload = self._latest
+        try:
+            return message_to_frame(decode(payload, copy=True))
+        except (MessageError, KeyError) as exc:
+            raise InputError(f"{self.key}: not a depth frame ({exc})") from None
+
+    def close(self) -> None:
+        try:
+            self._sub.undeclare()
+        finally:
+            self._session.close()
+
+
 # --- fit -------------------------------------------------------------------------------------
 
 def run_fit(args: argparse.Namespace) -> int:
-    from weldseam.calib._data import read_data
-    from weldseam.calib._fit import FitOptions, calibrate
+    from weldseam.calib import FitOptions, calibrate, read_data
     from weldseam.fileio import write_json_atomic
 
     data = read_data(args.data)
@@ -176,10 +238,7 @@ def _persistent_jax_cache() -> None:
 # --- eval ------------------------------------------------------------------------------------
 
 def run_eval(args: argparse.Namespace) -> int:
-    from weldseam.calib._data import read_data
-    from weldseam.calib._fit import evaluate
-    from weldseam.calib._model import CalibrationModel, load_model
-    from weldseam.calib._models import params_from_json
+    from weldseam.calib import CalibrationModel, evaluate, load_model, params_from_json, read_data
     from weldseam.fileio import write_json_atomic
 
     model = load_model(args.model)

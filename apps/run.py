@@ -38,8 +38,7 @@ def run_graph_cmd(args: argparse.Namespace) -> int:
     import signal
 
     from weldseam.errors import InputError, UsageError
-    from weldseam.graph._graphfile import load_graph
-    from weldseam.graph._supervisor import GraphFatalError, Supervisor
+    from weldseam.graph import GraphFatalError, Supervisor, load_graph
 
     path = args.graph or str(DEFAULT_GRAPH)
     graph = load_graph(path)

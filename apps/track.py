@@ -97,7 +97,7 @@ def track_graph_toml(*, prefix: str, family: str, seed: int, speed_mm_s: float, 
     robot = {"controller": "sim", "mode": "track", "speed": weld_speed_m_s, "torch": "fixed",
              # well above the seam pipeline's period (1-3 s on a loaded 2-core CPU), else the arm stops between seams
              "seam_timeout": 5.0}
-    return f"""# weldseam track --sim: the simulated cell (generated; see weldseam/robot/track_cli.py)
+    return f"""# weldseam track --sim: the simulated cell (generated; see weldseam/apps/track.py)
 [graph]
 name = "track"
 prefix = {_toml(prefix)}
@@ -176,8 +176,7 @@ def run_track(args: argparse.Namespace) -> int:
     import tempfile
 
     _check_args(args)
-    from weldseam.graph._graphfile import load_graph
-    from weldseam.graph._supervisor import GraphFatalError, Supervisor
+    from weldseam.graph import GraphFatalError, Supervisor, load_graph
 
     calibration = str(Path(args.calibration).resolve()) if args.calibration else str(bundled_calibration())
     duration = args.duration if args.duration is not None else MAX_DURATION_S

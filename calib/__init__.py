@@ -14,11 +14,11 @@ paper's 3-9-3 tanh network), ``rigid+mlp`` (similarity plus a small regularised
 residual network for the sensor's nonlinearity).
 """
 
-from weldseam.calib._collect import PosePlan, SimCell, collect, collect_sim, plan_poses
+from weldseam.calib._collect import PosePlan, SimCell, collect, collect_jog, collect_sim, plan_poses
 from weldseam.calib._data import CalibrationData, check_pairs, read_data, write_data
 from weldseam.calib._fit import FitOptions, calibrate, evaluate, fit, split_indices
 from weldseam.calib._model import CalibrationModel, error_figures, load_model
-from weldseam.calib._models import KINDS, Normalisation, n_params, umeyama
+from weldseam.calib._models import KINDS, Normalisation, n_params, params_from_json, umeyama
 from weldseam.calib._target import DetectionParams, HexagonTarget, TargetDetection, detect_target
 
 __all__ = [
@@ -35,6 +35,7 @@ __all__ = [
     "calibrate",
     "check_pairs",
     "collect",
+    "collect_jog",
     "collect_sim",
     "detect_target",
     "error_figures",
@@ -42,6 +43,7 @@ __all__ = [
     "fit",
     "load_model",
     "n_params",
+    "params_from_json",
     "plan_poses",
     "read_data",
     "split_indices",

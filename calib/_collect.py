@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import datetime as dt
 import math
-import sys
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator
 
@@ -268,69 +267,6 @@ def collect_sim(n: int = 50, seed: int = 0, *, cell: SimCell | None = None, plan
         true_camera_xyz=np.array(cols["true_camera_xyz"]), true_robot_xyz=np.array(cols["true_robot_xyz"]),
         rejected=tuple(report.rejected), meta={"seed": seed, **cell.meta()}, source="sim",
         created=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"))
-
-
-def stderr_progress() -> Callable[[str], None] | None:
-    """A progress printer when stderr is a terminal, else None."""
-    if not sys.stderr.isatty():
-        return None
-    return lambda line: print(line, file=sys.stderr, flush=True)
-
-
-# --- a real cell: the operator jogs, the camera node publishes frames ----------------------------
-
-class ZenohFrames:
-    """The newest frame the camera node publishes on ``key`` (a ``weldseam/frame`` message).
-
-    ``connect``: Zenoh endpoints of the cell (e.g. ``tcp/192.168.1.10:7447``);
-    empty to find the graph's peers on this host.
-    """
-
-    def __init__(self, key: str, connect: tuple[str, ...] = ()):
-        import threading
-
-        from weldseam.graph._graphfile import ZenohSettings
-        from weldseam.graph._zenoh import open_session
-
-        self.key = key
-        self._cond = threading.Condition()
-        self._latest: tuple[int, bytes] | None = None
-        self._count = 0
-        self._session = open_session(ZenohSettings(mode="peer", connect=tuple(connect), shm=False))
-        self._sub = self._session.declare_subscriber(key, self._on_sample)
-
-    def _on_sample(self, sample) -> None:
-        with self._cond:
-            self._count += 1
-            self._latest = (self._count, sample.payload.to_bytes())
-            self._cond.notify_all()
-
-    def next_frame(self, timeout: float = 5.0) -> Frame:
-        """The first frame published after this call (so it shows the pose the robot is at now)."""
-        import time
-
-        from weldseam.graph.message import MessageError, decode, message_to_frame
-
-        with self._cond:
-            after = self._count
-            deadline = time.monotonic() + timeout
-            while self._count <= after:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise InputError(f"no camera frame on {self.key!r} for {timeout:g} s "
-                                     "(is the camera node running? --camera-key, --connect)")
-                self._cond.wait(left)
-            _, payload = self._latest
-        try:
-            return message_to_frame(decode(payload, copy=True))
-        except (MessageError, KeyError) as exc:
-            raise InputError(f"{self.key}: not a depth frame ({exc})") from None
-
-    def close(self) -> None:
-        try:
-            self._sub.undeclare()
-        finally:
-            self._session.close()
 
 
 def collect_jog(n: int, controller: Any, grab: Callable[[], Frame], *, target: HexagonTarget = HexagonTarget(),

@@ -1,42 +1,34 @@
 """The ``weldseam`` command line: one entry point, one subcommand per job.
 
-Each subsystem registers its own subcommands from a small ``cli`` module that
-imports nothing heavy at import time (Warp, JAX and Zenoh load inside the
+Each subsystem registers its own subcommands from a small ``cli`` module (the
+commands that span several packages: from :mod:`weldseam.apps`) that imports
+nothing heavy at import time (Warp, JAX and Zenoh load inside the
 handlers), so ``weldseam --help`` stays instant.
 """
 
 from __future__ import annotations
 
-import argparse
 import importlib
-import os
-import sys
 from typing import Sequence
 
 from weldseam import __version__
-from weldseam.errors import InputError, WeldseamError
+from weldseam.command import ArgumentParser, run_command
+
+__all__ = ["ArgumentParser", "build_parser", "main"]  # ArgumentParser: its old address
 
 # Modules that provide ``register(subparsers)``, in the order ``--help`` lists them.
 COMMAND_MODULES = (
-    "weldseam.cloud.cli",        # info
+    "weldseam.apps.info",        # info
     "weldseam.sim.cli",          # sim
     "weldseam.seam.cli",         # extract, eval
-    "weldseam.kernels.cli",      # bench
-    "weldseam.graph.cli",        # run, router
-    "weldseam.robot.track_cli",  # track
+    "weldseam.apps.bench",       # bench
+    "weldseam.apps.run",         # run, router
+    "weldseam.apps.track",       # track
     "weldseam.recording.cli",    # record, replay
-    "weldseam.calib.cli",        # calib
+    "weldseam.apps.calib",       # calib
     "weldseam.robot.cli",        # controller-sim
     "weldseam.nodes.cli",        # cameras
 )
-
-
-class ArgumentParser(argparse.ArgumentParser):
-    """argparse, but a usage error is one ``error:`` line and exit status 2."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        sys.stderr.write(f"error: {self.prog}: {message} (see {self.prog} --help)\n")
-        raise SystemExit(2)
 
 
 def build_parser() -> ArgumentParser:
@@ -75,11 +67,6 @@ def check_outputs(args) -> None:
         check_output_path(value)
 
 
-def _one_line(exc: BaseException) -> str:
-    """The message on one line, whatever a library put in it (the contract is one error line)."""
-    return "; ".join(part.strip() for part in str(exc).splitlines() if part.strip())
-
-
 def check_params_file(args) -> None:
     """The seam pipeline's parameter file (extract, eval): read and range-checked before any work."""
     if getattr(args, "command", None) in ("extract", "eval") and isinstance(getattr(args, "params", None), str):
@@ -94,26 +81,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0 if args.command is None else 2
-    try:
+
+    def handler() -> int | None:
         check_outputs(args)
         check_params_file(args)
-        return int(args.func(args) or 0)
-    except InputError as exc:
-        sys.stderr.write(f"error: {_one_line(exc)}\n")
-        return 2
-    except WeldseamError as exc:
-        sys.stderr.write(f"error: {_one_line(exc)}\n")
-        return 1
-    except KeyboardInterrupt:
-        sys.stderr.write("interrupted\n")
-        return 130
-    except BrokenPipeError:
-        return 0
-    except Exception as exc:  # a bug, not the user's fault; still no traceback
-        if os.environ.get("WELDSEAM_DEBUG"):
-            raise
-        sys.stderr.write(
-            f"error: internal error: {type(exc).__name__}: {exc} "
-            "(set WELDSEAM_DEBUG=1 for a traceback and please report it)\n"
-        )
-        return 1
+        return args.func(args)
+
+    return run_command(handler)

@@ -39,7 +39,7 @@ _BARE_MAX_S = 5.0
 
 
 def build_parser(prog: str = "weldseam bench graph") -> argparse.ArgumentParser:
-    from weldseam.cli import ArgumentParser  # usage errors: one line, exit status 2
+    from weldseam.command import ArgumentParser  # usage errors: one line, exit status 2
 
     p = ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     p.add_argument("--json", metavar="OUT", help="write one JSON object per (payload, shm, mode) to OUT")

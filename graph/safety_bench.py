@@ -38,7 +38,7 @@ _BOX_HI = np.array([0.80, 0.45, 0.50])
 
 
 def build_parser(prog: str = "weldseam bench safety") -> argparse.ArgumentParser:
-    from weldseam.cli import ArgumentParser
+    from weldseam.command import ArgumentParser
 
     p = ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     p.add_argument("--json", metavar="OUT", help="write the figures as one JSON object to OUT")

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 from weldseam.lazy import lazy_exports
 
 # Public name -> defining module. Imported lazily (PEP 562) so that importing
-# weldseam.kernels.cli, e.g. for `weldseam --help`, does not start Warp.
+# weldseam.apps.bench, e.g. for `weldseam --help`, does not start Warp.
 _EXPORTS = {
     "ClusterParams": "clustering", "ClusterResult": "clustering", "EuclideanClusterExtraction": "clustering",
     "euclidean_clusters": "clustering",

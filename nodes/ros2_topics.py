@@ -84,7 +84,7 @@ class Ros2Topics(Node):
 
     def start(self, io: NodeIO) -> None:
         from weldseam.errors import InputError
-        from weldseam.recording._zenoh import open_session
+        from weldseam.recording import open_session
         from weldseam.recording.rmw_zenoh import RosNode
 
         self._io = io

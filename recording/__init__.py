@@ -38,6 +38,7 @@ _EXPORTS = {
     "weldseam.recording.replay": ("ReplayOptions", "ReplayStats", "Replayer"),
     "weldseam.recording.live": ("FoxgloveLive", "GraphViewer", "ZenohFoxgloveBridge"),
     "weldseam.recording.ros2_bag": ("Ros2Bag", "is_ros2_bag"),
+    "weldseam.recording._zenoh": ("open_session", "session_config"),
     "weldseam.recording.ros2_frames": ("read_bag_frame",),
     "weldseam.recording.ros2_info": ("describe_bag", "format_bag"),
     "weldseam.recording.ros2_writer": ("Ros2BagWriter",),

@@ -48,7 +48,7 @@ def world_to_robot_base() -> np.ndarray:
 
 def camera_to_robot() -> np.ndarray:
     """4 x 4: the camera's true pose in the robot base frame (OpenCV camera axes)."""
-    from weldseam.sim._cameras import look_at
+    from weldseam.sim import look_at
 
     return look_at(np.asarray(CAMERA_POSITION_ROBOT, dtype=np.float64),
                    np.asarray(CAMERA_LOOK_AT_ROBOT, dtype=np.float64))

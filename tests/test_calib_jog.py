@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from weldseam.calib import HexagonTarget, PosePlan
-from weldseam.calib._collect import ZenohFrames, collect_jog
+from weldseam.apps.calib import ZenohFrames
+from weldseam.calib import collect_jog
 from weldseam.calib._sim import Plate, SimCamera
 
 from graph_support import free_port

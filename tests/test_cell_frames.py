@@ -7,7 +7,7 @@ import json
 import numpy as np
 
 from helpers import run_cli
-from weldseam.graph.cli import DEFAULT_GRAPH
+from weldseam.apps.run import DEFAULT_GRAPH
 from weldseam.robot import sim_cell
 
 CELLS = DEFAULT_GRAPH.parent

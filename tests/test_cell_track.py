@@ -6,7 +6,7 @@ import json
 import math
 
 from helpers import run_cli
-from weldseam.robot.track_cli import CONTRACT_KEYS
+from weldseam.apps.track import CONTRACT_KEYS
 
 
 def test_track_sim_writes_the_contract_figures_and_a_plot(tmp_path):

@@ -243,7 +243,7 @@ def test_demo_cell_runs_and_writes_the_contract_summary(tmp_path):
 
 def test_run_without_a_graph_runs_the_bundled_default_cell(tmp_path):
     from weldseam.graph import load_graph
-    from weldseam.graph.cli import DEFAULT_GRAPH
+    from weldseam.apps.run import DEFAULT_GRAPH
 
     out = tmp_path / "summary.json"
     run = weldseam_graph("run", "--inproc", "--duration", "4", "--json", out, "--quiet")

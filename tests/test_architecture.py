@@ -1,0 +1,66 @@
+"""The layers of docs/architecture.md hold: import-linter's contracts (pyproject.toml) are kept.
+
+Each top-level folder is installed as a subpackage of ``weldseam`` (pyproject's
+``package-dir``), so the source tree is not a package tree that grimp can walk: the
+test lays the modules out as installed (``weldseam/``, ``weldseam/cloud/``, ...) in a
+temporary folder and runs ``lint-imports`` on that copy with the repository's
+configuration. A broken contract fails the suite with import-linter's own report,
+which names the offending import chain.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _install_layout(dest: Path) -> Path:
+    """Copy every package's modules to where an install puts them; return the path root."""
+    config = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
+    package_dir = config["tool"]["setuptools"]["package-dir"]
+    for package in config["tool"]["setuptools"]["packages"]:
+        source = REPO / package_dir[package]
+        target = dest.joinpath(*package.split("."))
+        target.mkdir(parents=True, exist_ok=True)
+        for module in source.glob("*.py"):
+            shutil.copy2(module, target / module.name)
+    return dest
+
+
+def _lint(tmp_path: Path, config: Path) -> subprocess.CompletedProcess:
+    root = _install_layout(tmp_path / "site")
+    env = dict(os.environ, PYTHONPATH=str(root))
+    lint = Path(sys.executable).with_name("lint-imports")
+    command = [str(lint)] if lint.exists() else [sys.executable, "-m", "importlinter.cli"]
+    return subprocess.run([*command, str(config), "--no-cache"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_the_import_contracts_are_kept(tmp_path):
+
+    done = _lint(tmp_path, REPO / "pyproject.toml")
+    report = done.stdout + done.stderr
+    assert done.returncode == 0, report
+    assert "0 broken" in report and "kept" in report, report
+
+
+def test_an_upward_import_breaks_the_layers_contract(tmp_path):
+    """The check can fail: the same contracts on a copy where the cloud I/O imports the recorder."""
+
+    root = _install_layout(tmp_path / "site")
+    with open(root / "weldseam" / "cloud" / "io.py", "a", encoding="utf-8") as f:
+        f.write("\n\ndef _upward():\n    from weldseam.recording import reader  # noqa: F401\n")
+    env = dict(os.environ, PYTHONPATH=str(root))
+    lint = Path(sys.executable).with_name("lint-imports")
+    done = subprocess.run([str(lint), str(REPO / "pyproject.toml"), "--no-cache"], cwd=tmp_path,
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode != 0
+    assert "weldseam.cloud.io -> weldseam.recording.reader" in done.stdout, done.stdout
