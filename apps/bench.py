@@ -1,12 +1,15 @@
 """``weldseam bench``: time the kernels (and the seam pipeline) on standard inputs.
 
-``weldseam bench graph ...`` is the graph runtime's benchmark (weldseam.graph.bench).
+``weldseam bench graph ...`` is the graph runtime's benchmark (weldseam.graph.bench), ``bench
+safety`` the safety stack's (weldseam.graph.safety_bench); the ``extract`` stage is the seam
+package's (weldseam.seam.bench), handed to the kernels' benchmark as one more stage.
 """
 
 from __future__ import annotations
 
 import argparse
 
+# weldseam.kernels.bench.KERNEL_STAGES and "extract", spelt out so that --help imports neither
 STAGES = ("voxel", "ransac_plane", "cluster", "normals", "edges", "centroid_shift", "extract")
 
 
@@ -30,9 +33,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run_bench(args: argparse.Namespace) -> int:
     if args.what in ("graph", "safety"):
-        from importlib import import_module
-
-        graph_main = import_module(f"weldseam.graph.{'bench' if args.what == 'graph' else 'safety_bench'}").main
+        if args.what == "graph":
+            from weldseam.graph.bench import main as graph_main
+        else:
+            from weldseam.graph.safety_bench import main as graph_main
 
         argv = list(args.graph_args or [])
         if args.json and "--json" not in argv:
@@ -43,5 +47,6 @@ def run_bench(args: argparse.Namespace) -> int:
 
         raise UsageError(f"unexpected arguments: {' '.join(args.graph_args)}")
     from weldseam.kernels.bench import main
+    from weldseam.seam.bench import extract_rows
 
-    return main(args)
+    return main(args, {"extract": extract_rows})

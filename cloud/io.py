@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from typing import Callable
 
 import numpy as np
 
@@ -10,6 +11,31 @@ from weldseam.cloud.frame import CameraIntrinsics, Frame
 from weldseam.errors import InputError
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+#: kind (as :func:`sniff` names it) -> reader(path, frame, topic) -> Frame, for the kinds another
+#: package reads (MCAP recordings, rosbag2 bags: weldseam.recording). A reader registers itself
+#: with :func:`register_reader` or is declared in the entry-point group ``weldseam.cloud_readers``
+#: (pyproject.toml) and loaded on first use, so this package never imports the one above it.
+_READERS: dict[str, Callable[..., Frame]] = {}
+
+
+def register_reader(kind: str, reader: Callable[..., Frame]) -> None:
+    """Read files that :func:`sniff` calls ``kind`` with ``reader(path, frame, topic)``."""
+    _READERS[kind] = reader
+
+
+def _reader(kind: str, path: str) -> Callable[..., Frame]:
+    if kind not in _READERS:
+        from weldseam.plugins import entry_points
+
+        declared = entry_points("weldseam.cloud_readers").get(kind)
+        try:
+            if declared is None:
+                raise ImportError(kind)
+            _READERS[kind] = declared.load()
+        except ImportError:
+            raise InputError("MCAP support is not installed", path) from None
+    return _READERS[kind]
 
 
 def sniff(path: str | os.PathLike) -> str:
@@ -62,11 +88,7 @@ def read_cloud(path: str | os.PathLike, frame: int = 0, *, topic: str | None = N
 
         out = read_npz(path)
     else:
-        try:
-            from weldseam.recording.reader import read_depth_frame
-        except ImportError:
-            raise InputError("MCAP support is not installed", path) from None
-        out = read_depth_frame(path, frame, topic)
+        out = _reader(kind, path)(path, frame, topic)
     if out.n_points == 0:
         raise InputError("cloud has no points", path)
     if require_valid:

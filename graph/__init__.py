@@ -15,7 +15,7 @@ Zenoh is imported only when a graph runs.
 """
 
 from weldseam.graph._bus import LocalBus
-from weldseam.graph._graphfile import GraphSpec, NodeSpec, ZenohSettings, load_graph
+from weldseam.graph._graphfile import GraphSpec, NodeSpec, ZenohSettings, load_graph, node_types, register_node_types
 from weldseam.graph._node import EXIT_FATAL, FatalNodeError, InputSpec, Node, NodeIO, OutputSpec
 from weldseam.graph._qos import LATEST, QOS, RELIABLE
 from weldseam.graph._supervisor import GraphFatalError, Supervisor
@@ -44,5 +44,7 @@ __all__ = [
     "encode",
     "load_graph",
     "loan_message",
+    "node_types",
     "open_session",
+    "register_node_types",
 ]

@@ -181,13 +181,36 @@ def key_expr_problem(key: str, *, concrete: bool = False) -> str | None:
     return None
 
 
-def resolve_node_class(target: str) -> tuple[str, type]:
-    """Built-in name (``weldseam.nodes.BUILTIN_NODES``) or ``module:Class`` -> (target, class)."""
-    from weldseam.nodes import BUILTIN_NODES
+#: graph-file node name -> "module:Class", what register_node_types added; node_types() adds the
+#: mappings the entry-point group ``weldseam.node_types`` declares (pyproject.toml: the
+#: application's weldseam.nodes.BUILTIN_NODES), so the runtime never imports a node list (dora-rs)
+_NODE_TYPES: dict[str, str] = {}
+_DECLARED: dict[str, str] | None = None
 
-    spec = BUILTIN_NODES.get(target, target)
+
+def register_node_types(types: dict[str, str]) -> None:
+    """Let graph files name nodes: ``{"name": "module:Class"}`` (later registrations win)."""
+    _NODE_TYPES.update(types)
+
+
+def node_types() -> dict[str, str]:
+    """Every node name a graph file may use -> "module:Class"."""
+    global _DECLARED
+    if _DECLARED is None:
+        from weldseam.plugins import entry_points
+
+        _DECLARED = {}
+        for declared in entry_points("weldseam.node_types").values():
+            _DECLARED.update(declared.load())
+    return {**_DECLARED, **_NODE_TYPES}
+
+
+def resolve_node_class(target: str) -> tuple[str, type]:
+    """Registered name (:func:`node_types`) or ``module:Class`` -> (target, class)."""
+    types = node_types()
+    spec = types.get(target, target)
     if ":" not in spec:
-        known = ", ".join(sorted(BUILTIN_NODES))
+        known = ", ".join(sorted(types))
         raise LookupError(f"unknown node {target!r} (built-in nodes: {known}; or give module:Class)")
     module_name, _, cls_name = spec.partition(":")
     try:

@@ -134,9 +134,16 @@ def time_stage(run: Callable[[], int], repeat: int) -> tuple[list[float], int]:
     return times, out_size
 
 
-def main(args: argparse.Namespace) -> int:
-    from weldseam.kernels.cli import STAGES
+#: the kernels' own stages; the application adds the others (``extract``: weldseam.seam.bench)
+KERNEL_STAGES = ("voxel", "ransac_plane", "cluster", "normals", "edges", "centroid_shift")
+
+
+def main(args: argparse.Namespace, extra_stages: dict[str, Callable[..., list[dict[str, Any]]]] | None = None) -> int:
+    """``extra_stages``: stage name -> rows(frames or None, device, repeat), timed before the kernels'
+    stages; ``frames`` are the ``--cloud`` files as (name, frame), None for the stage's own inputs."""
     from weldseam.kernels.device import resolve_device
+
+    extra_stages = extra_stages or {}
 
     if args.repeat < 1:
         raise UsageError("--repeat must be at least 1")
@@ -146,16 +153,16 @@ def main(args: argparse.Namespace) -> int:
         if not Path(args.json).resolve().parent.is_dir():
             raise InputError("output folder does not exist", Path(args.json).resolve().parent)
     device = resolve_device(args.device)
-    stages = list(dict.fromkeys(args.stage or STAGES))
-    kernel_stages = [s for s in stages if s != "extract"]
+    stages = list(dict.fromkeys(args.stage or (*KERNEL_STAGES, *extra_stages)))
+    kernel_stages = [s for s in stages if s not in extra_stages]
     # The synthetic tabletops (up to 4 M points) are built only for the kernel stages:
     # the pipeline's own built-in inputs are simulated camera frames.
     clouds = file_clouds(args.cloud) if args.cloud else (builtin_clouds() if kernel_stages else [])
     bench = Stages(device)
     rows: list[dict[str, Any]] = []
     skipped: list[str] = []
-    if "extract" in stages:
-        rows += _extract_rows(clouds if args.cloud else None, device, args.repeat)
+    for stage in (s for s in stages if s in extra_stages):
+        rows += extra_stages[stage]([(c.name, c.frame) for c in clouds] if args.cloud else None, device, args.repeat)
     for cloud in clouds:
         for stage in kernel_stages:
             prepared = bench.prepare(stage, cloud)
@@ -183,30 +190,6 @@ def main(args: argparse.Namespace) -> int:
 
         write_json_atomic(args.json, rows)
     return 0
-
-
-def _extract_rows(clouds: list[Cloud] | None, device: str, repeat: int) -> list[dict[str, Any]]:
-    """The seam pipeline on the given clouds, or on the built-in simulated frames."""
-    from weldseam.seam import SeamExtractor
-    from weldseam.seam.bench import builtin_frames, measure_extract
-
-    frames = [(c.name, c.frame) for c in clouds] if clouds is not None else builtin_frames()
-    extractor = SeamExtractor(params=None, device=device)
-    rows = []
-    for name, frame in frames:
-        n = int(np.prod(frame.points.shape[:-1]))
-        sys.stderr.write(f"bench: extract on {name} ({n} points, {device}) ...\n")
-        sys.stderr.flush()
-        m = measure_extract(extractor, frame, repeat)
-        rows.append({
-            "stage": "extract", "cloud": name, "n_points": n, "device": device, "repeat": int(repeat),
-            "ms_median": round(m["ms_median"], 4), "ms_min": round(m["ms_min"], 4), "ms_max": round(m["ms_max"], 4),
-            "out_size": m["out_size"], "mpts_per_s": round(n / m["ms_median"] / 1e3, 3) if m["ms_median"] > 0 else None,
-            "ms_p90": round(m["ms_p90"], 4), "stages_ms": m["stages_ms"], "host_syncs": m["host_syncs"],
-            "allocations_after_warmup": m["allocations_after_warmup"], "launches": m["launches"],
-            "status": m["status"],
-        })
-    return rows
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:

@@ -136,3 +136,29 @@ def measure_extract(extractor: Any, frame: Any, repeat: int) -> dict[str, Any]:
         "status": result.status if result is not None else "",
         "out_size": int(len(result.seam_points)) if result is not None else 0,
     }
+
+
+def extract_rows(frames: list[tuple[str, Any]] | None, device: str, repeat: int) -> list[dict[str, Any]]:
+    """``weldseam bench --stage extract``: the seam pipeline on the given (name, frame) pairs, or on
+    the built-in simulated frames; one row each (CONTRACTS.md section 2)."""
+    import sys
+
+    from weldseam.seam import SeamExtractor
+
+    frames = frames if frames is not None else builtin_frames()
+    extractor = SeamExtractor(params=None, device=device)
+    rows = []
+    for name, frame in frames:
+        n = int(np.prod(frame.points.shape[:-1]))
+        sys.stderr.write(f"bench: extract on {name} ({n} points, {device}) ...\n")
+        sys.stderr.flush()
+        m = measure_extract(extractor, frame, repeat)
+        rows.append({
+            "stage": "extract", "cloud": name, "n_points": n, "device": device, "repeat": int(repeat),
+            "ms_median": round(m["ms_median"], 4), "ms_min": round(m["ms_min"], 4), "ms_max": round(m["ms_max"], 4),
+            "out_size": m["out_size"], "mpts_per_s": round(n / m["ms_median"] / 1e3, 3) if m["ms_median"] > 0 else None,
+            "ms_p90": round(m["ms_p90"], 4), "stages_ms": m["stages_ms"], "host_syncs": m["host_syncs"],
+            "allocations_after_warmup": m["allocations_after_warmup"], "launches": m["launches"],
+            "status": m["status"],
+        })
+    return rows
