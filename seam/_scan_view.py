@@ -70,7 +70,7 @@ import numpy as np
 
 from weldseam.cloud.frame import CameraIntrinsics, Frame
 from weldseam.errors import InputError
-from weldseam.seam.pipeline import SeamResult
+from weldseam.seam._result import SeamResult
 
 VIEWS = ("auto", "support_plane", "sensor", "origin")
 OUTPUT_FRAMES = ("world", "camera")

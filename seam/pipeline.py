@@ -55,57 +55,12 @@ from weldseam.seam._interface import mutual_pairs, rim_candidates, rim_proper
 from weldseam.seam._parts import find_workpiece
 from weldseam.seam._path import (SurfaceSamples, fit_path, gap_along, seam_centres, select_on_path,
                                  torch_directions, trim_to_pairs)
+from weldseam.seam._result import SeamResult  # its home since the cycle with _scan_view was cut; re-exported here
 from weldseam.seam._roi import workpiece_roi
 from weldseam.kernels.plane_height import PlaneHeight
 from weldseam.seam._support import find_support, plane_height_params, remove_flying_pixels
 from weldseam.seam._unorganized import extract_unorganized
 from weldseam.seam.params import SeamParams
-
-
-@dataclass
-class SeamResult:
-    """What the pipeline found. Arrays are float64 (n, 3) in the frame's coordinates."""
-
-    status: str
-    reason: str = ""
-    seam_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    seam_side: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int8))
-    path: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    torch_dir: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    length_m: float = 0.0
-    gap_m: float = float("nan")
-    joint: str = ""
-    confidence: float = 0.0
-    """How sure the pipeline is of this seam, in [0, 1] (``_confidence``). A ``no_seam`` result
-    refused as unsure keeps the refused candidate's confidence; any other ``no_seam`` has 0."""
-    frame_id: str = "camera"
-    stamp: int = 0
-    seq: int = 0
-    timings_ms: dict[str, float] = field(default_factory=dict)
-    debug: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def ok(self) -> bool:
-        return self.status == "ok"
-
-    def to_json(self) -> dict[str, Any]:
-        """The result as CONTRACTS.md section 1 specifies it (plus extra keys)."""
-        out: dict[str, Any] = {"status": self.status}
-        if self.status != "ok":
-            out["reason"] = self.reason
-        out["seam_points"] = np.round(self.seam_points, 6).tolist()
-        out["path"] = np.round(self.path, 6).tolist()
-        out["frame_id"] = self.frame_id
-        out["timings_ms"] = {k: round(v, 3) for k, v in self.timings_ms.items()}
-        out["torch_dir"] = np.round(self.torch_dir, 5).tolist()
-        out["seam_side"] = self.seam_side.astype(int).tolist()
-        out["length_m"] = round(self.length_m, 6)
-        out["gap_m"] = None if not np.isfinite(self.gap_m) else round(self.gap_m, 6)
-        out["joint"] = self.joint
-        out["confidence"] = round(float(self.confidence), 4)
-        out["stamp"] = int(self.stamp)
-        out["seq"] = int(self.seq)
-        return out
 
 
 EDGE_STENCIL_REACH = 6  # px: Gaussian (2) + Sobel (1) + non-maximum suppression (1), and 2 to spare
