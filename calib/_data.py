@@ -31,6 +31,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from weldseam.errors import InputError
+from weldseam.fileio import read_bytes
 
 FORMAT = "weldseam/calib-data"
 VERSION = 1
@@ -102,11 +103,7 @@ def write_data(path: str | os.PathLike, data: CalibrationData) -> None:
 def read_data(path: str | os.PathLike) -> CalibrationData:
     """Read a dataset file; malformed content is an InputError naming the file."""
     path = os.fspath(path)
-    try:
-        with open(path, "rb") as f:
-            raw = f.read()
-    except OSError as exc:
-        raise InputError(exc.strerror or str(exc), path) from None
+    raw = read_bytes(path)
     try:
         doc = json.loads(raw)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:

@@ -29,6 +29,7 @@ import numpy as np
 from weldseam.calib._models import (KINDS, Normalisation, forward, jacobian, params_from_json,
                                     params_to_json)
 from weldseam.errors import InputError
+from weldseam.fileio import read_bytes
 
 FORMAT = "weldseam/calib-model"
 VERSION = 1
@@ -166,10 +167,7 @@ def load_model(path: str | os.PathLike) -> CalibrationModel:
     """Read a model file; anything wrong with it is an InputError naming the file."""
     path = os.fspath(path)
     try:
-        with open(path, "rb") as f:
-            doc = json.loads(f.read())
-    except OSError as exc:
-        raise InputError(exc.strerror or str(exc), path) from None
+        doc = json.loads(read_bytes(path))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputError(f"not a JSON file ({exc})", path) from None
     try:

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.cloud import CameraIntrinsics, Frame
+from weldseam.cloud.pixels import dilate
 from weldseam.errors import InputError
 
 
@@ -220,19 +221,9 @@ def _pixel_rays(K: CameraIntrinsics) -> np.ndarray:
     return rays
 
 
-def _dilate(mask: np.ndarray) -> np.ndarray:
-    """8-neighbour dilation by one pixel."""
-    g = mask.copy()
-    g[1:] |= mask[:-1]
-    g[:-1] |= mask[1:]
-    h = g.copy()
-    h[:, 1:] |= g[:, :-1]
-    h[:, :-1] |= g[:, 1:]
-    return h
-
-
 def _erode(mask: np.ndarray) -> np.ndarray:
-    return ~_dilate(~mask)
+    # not cloud.pixels.erode: here the image border counts as inside the plate
+    return ~dilate(~mask, 1)
 
 
 def _interior_plane(P: np.ndarray, mask: np.ndarray, n: np.ndarray, d: float, rms: float):
@@ -268,7 +259,7 @@ def _silhouette(P: np.ndarray, mask: np.ndarray, rays: np.ndarray, n: np.ndarray
     mask = mask.copy()
     dr, dc = np.meshgrid(np.arange(-2, 3), np.arange(-2, 3), indexing="ij")
     for _ in range(3):
-        ring_r, ring_c = np.nonzero(_dilate(mask) & ~mask)
+        ring_r, ring_c = np.nonzero(dilate(mask, 1) & ~mask)
         if not ring_r.size:
             break
         z_ring = z[ring_r, ring_c]

@@ -15,7 +15,7 @@ import numpy as np
 
 from weldseam.cloud.frame import Frame
 from weldseam.errors import InputError
-from weldseam.fileio import write_with
+from weldseam.fileio import read_bytes, write_with
 
 MAX_POINTS = 200_000_000  # beyond any depth camera; a header asking more is damaged
 _HEADER_KEYS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS", "DATA")
@@ -95,11 +95,7 @@ def _check_header(h: dict[str, Any], path: str) -> dict[str, Any]:
 
 def read_pcd(path: str | os.PathLike) -> Frame:
     path = os.fspath(path)
-    try:
-        with open(path, "rb") as f:
-            data = f.read()
-    except OSError as exc:
-        raise InputError(exc.strerror or str(exc), path) from None
+    data = read_bytes(path)
     h, offset = parse_header(data, path)
     n = h["points"]
     if n == 0:

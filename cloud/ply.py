@@ -12,7 +12,7 @@ import numpy as np
 
 from weldseam.cloud.frame import Frame
 from weldseam.errors import InputError
-from weldseam.fileio import write_bytes_atomic
+from weldseam.fileio import read_bytes, write_bytes_atomic
 
 _TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
           "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
@@ -22,11 +22,7 @@ MAX_ELEMENTS = 200_000_000
 
 def read_ply(path: str | os.PathLike) -> Frame:
     path = os.fspath(path)
-    try:
-        with open(path, "rb") as f:
-            data = f.read()
-    except OSError as exc:
-        raise InputError(exc.strerror or str(exc), path) from None
+    data = read_bytes(path)
     if not data.startswith(b"ply"):
         raise InputError("not a PLY file (no 'ply' magic)", path)
     end = data.find(b"end_header")

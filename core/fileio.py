@@ -16,6 +16,18 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 
+def read_bytes(path: str | os.PathLike) -> bytes:
+    """The whole file; one that cannot be read is an InputError naming it with the system's reason
+    (the one home of what every reader of PCD, PLY and calibration files did on its own)."""
+    from weldseam.errors import InputError
+
+    try:
+        with open(path, "rb") as f:
+            return f.read()
+    except OSError as exc:
+        raise InputError(exc.strerror or str(exc), os.fspath(path)) from None
+
+
 def check_output_path(path: str | os.PathLike) -> Path:
     """Raise InputError unless ``path`` can take an output file (call before doing the work).
 

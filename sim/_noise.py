@@ -20,6 +20,7 @@ from typing import Union
 import numpy as np
 
 from weldseam.cloud import CameraIntrinsics
+from weldseam.cloud.pixels import shift as _shift
 from weldseam.errors import InputError
 
 
@@ -223,15 +224,6 @@ def ray_geometry(intr: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray, np.nda
             _RAY_CACHE.clear()
         _RAY_CACHE[intr] = cached
     return cached
-
-
-def _shift(a: np.ndarray, dv: int, du: int, fill: float) -> np.ndarray:
-    """``out[v, u] = a[v + dv, u + du]``, ``fill`` where that falls outside the image."""
-    out = np.full_like(a, fill)
-    h, w = a.shape[:2]
-    out[max(0, -dv):h - max(0, dv), max(0, -du):w - max(0, du)] = \
-        a[max(0, dv):h - max(0, -dv), max(0, du):w - max(0, -du)]
-    return out
 
 
 def _albedo(albedo: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray:
