@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 from pathlib import Path
 
-DEFAULT_GRAPH = Path(__file__).resolve().parent / "cells" / "default.toml"
+# the cells ship inside the graph package; find_spec locates it without importing it (--help)
+DEFAULT_GRAPH = Path(importlib.util.find_spec("weldseam.graph").submodule_search_locations[0]).resolve() / "cells" / "default.toml"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
