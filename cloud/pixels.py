@@ -19,21 +19,20 @@ def shift(a: np.ndarray, dy: int, dx: int, fill) -> np.ndarray:
 
 def dilate(mask: np.ndarray, r: int) -> np.ndarray:
     """Boolean mask grown by ``r`` pixels (8-connected)."""
-    out = mask.copy()
-    for _ in range(r):
-        grown = out.copy()
-        for dy, dx in NEIGHBOURS_8:
-            grown |= shift(out, dy, dx, False)
-        out = grown
-    return out
+    return _morph(mask, r, np.logical_or)
 
 
 def erode(mask: np.ndarray, r: int) -> np.ndarray:
     """Boolean mask shrunk by ``r`` pixels (8-connected; the image border counts as outside)."""
+    return _morph(mask, r, np.logical_and)
+
+
+def _morph(mask: np.ndarray, r: int, combine) -> np.ndarray:
+    """``r`` rounds of combining each pixel with its 8 neighbours (or: dilate, and: erode)."""
     out = mask.copy()
     for _ in range(r):
-        kept = out.copy()
+        step = out.copy()
         for dy, dx in NEIGHBOURS_8:
-            kept &= shift(out, dy, dx, False)
-        out = kept
+            combine(step, shift(out, dy, dx, False), out=step)
+        out = step
     return out

@@ -23,6 +23,7 @@ from typing import Any
 from weldseam.errors import InputError
 from weldseam.graph.message import Message, MessageError, decode
 from weldseam.recording import ros2_encode as enc
+from weldseam.recording.writer import RecordingWriter
 
 ROSBAG2_VERSION = 8  # what Jazzy's rosbag2 writes
 FRAME_TOPIC_KEY = "weldseam.frame_topic"  # custom_data: the topic weldseam reads frames from
@@ -112,13 +113,8 @@ class Ros2BagWriter:
         self.write_ros(enc.TF_STATIC, enc.TF_MESSAGE, tf, log_time)
         return rms
 
-    def maybe_flush(self) -> bool:
-        """Close the open chunk if it is older than ``flush_interval_s``; True if it did."""
-        if (self._flush_interval_ns is None or self._chunk_opened_ns is None
-                or time.monotonic_ns() - self._chunk_opened_ns < self._flush_interval_ns):
-            return False
-        self.flush()
-        return True
+    # the MCAP writer's rule (close a chunk older than flush_interval_s), kept in one place
+    maybe_flush = RecordingWriter.maybe_flush
 
     def flush(self) -> None:
         """Close the open chunk and hand the file to the OS. rosbags closes chunks only by
