@@ -17,8 +17,6 @@ import sys
 import tomllib
 from pathlib import Path
 
-import pytest
-
 REPO = Path(__file__).resolve().parent.parent
 
 
@@ -35,18 +33,17 @@ def _install_layout(dest: Path) -> Path:
     return dest
 
 
-def _lint(tmp_path: Path, config: Path) -> subprocess.CompletedProcess:
-    root = _install_layout(tmp_path / "site")
+def _lint(root: Path) -> subprocess.CompletedProcess:
+    """lint-imports with the repository's contracts on the modules laid out under ``root``."""
     env = dict(os.environ, PYTHONPATH=str(root))
     lint = Path(sys.executable).with_name("lint-imports")
-    command = [str(lint)] if lint.exists() else [sys.executable, "-m", "importlinter.cli"]
-    return subprocess.run([*command, str(config), "--no-cache"], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=120)
+    assert lint.exists(), "import-linter is missing: pip install -e '.[test]'"
+    return subprocess.run([str(lint), str(REPO / "pyproject.toml"), "--no-cache"], cwd=root, env=env,
+                          capture_output=True, text=True, timeout=180)
 
 
 def test_the_import_contracts_are_kept(tmp_path):
-
-    done = _lint(tmp_path, REPO / "pyproject.toml")
+    done = _lint(_install_layout(tmp_path / "site"))
     report = done.stdout + done.stderr
     assert done.returncode == 0, report
     assert "0 broken" in report and "kept" in report, report
@@ -54,13 +51,9 @@ def test_the_import_contracts_are_kept(tmp_path):
 
 def test_an_upward_import_breaks_the_layers_contract(tmp_path):
     """The check can fail: the same contracts on a copy where the cloud I/O imports the recorder."""
-
     root = _install_layout(tmp_path / "site")
     with open(root / "weldseam" / "cloud" / "io.py", "a", encoding="utf-8") as f:
         f.write("\n\ndef _upward():\n    from weldseam.recording import reader  # noqa: F401\n")
-    env = dict(os.environ, PYTHONPATH=str(root))
-    lint = Path(sys.executable).with_name("lint-imports")
-    done = subprocess.run([str(lint), str(REPO / "pyproject.toml"), "--no-cache"], cwd=tmp_path,
-                          env=env, capture_output=True, text=True, timeout=120)
+    done = _lint(root)
     assert done.returncode != 0
     assert "weldseam.cloud.io -> weldseam.recording.reader" in done.stdout, done.stdout
