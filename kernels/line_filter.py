@@ -1,6 +1,6 @@
 """Oriented line means of an image: the strongest straight segment through each pixel.
 
-For every pixel with a finite value, and each of ``orientations`` directions
+For every pixel with a finite value (at least ``min_value``), and each of ``orientations`` directions
 ``theta_k = k pi / K`` (image x towards image y), the mean of the finite values
 at the pixels ``round((x, y) + t (cos theta_k, sin theta_k))``, ``t = -L .. L``;
 the pixel gets the largest mean over the directions and that direction's index.
@@ -33,11 +33,15 @@ __all__ = ["LineFilter", "LineFilterParams", "line_means"]
 
 @dataclass(frozen=True)
 class LineFilterParams:
-    """half_length: L (px, >= 1); orientations: K (>= 2); min_fraction: finite taps a mean needs (0-1]."""
+    """half_length: L (px, >= 1); orientations: K (>= 2); min_fraction: finite taps a mean needs (0-1];
+    min_value: pixels whose own value is below this get no mean (NaN), though they still count as
+    taps of their neighbours' segments (a caller that only wants lines through high pixels
+    saves the rest of the work); -inf: every finite pixel."""
 
     half_length: int = 5
     orientations: int = 12
     min_fraction: float = 0.6
+    min_value: float = float("-inf")
 
     def __post_init__(self) -> None:
         if not (isinstance(self.half_length, (int, np.integer)) and 1 <= self.half_length <= 64):
@@ -50,7 +54,7 @@ class LineFilterParams:
 
 @wp.kernel(enable_backward=False)
 def _lines(values: wp.array(dtype=float), width: int, height: int, taps: wp.array(dtype=wp.vec2i), n_taps: int,
-           k_dirs: int, min_taps: int, best: wp.array(dtype=float), best_k: wp.array(dtype=wp.int32),
+           k_dirs: int, min_taps: int, min_value: float, best: wp.array(dtype=float), best_k: wp.array(dtype=wp.int32),
            n: int, chunk: int):
     t = wp.tid()
     i = t * chunk
@@ -58,7 +62,7 @@ def _lines(values: wp.array(dtype=float), width: int, height: int, taps: wp.arra
     while i < end:
         b = float(wp.nan)
         bk = int(-1)
-        if finite1(values[i]):
+        if finite1(values[i]) and values[i] >= min_value:
             y = i / width
             x = i - y * width
             k = int(0)
@@ -117,7 +121,8 @@ class LineFilter(ChunkedEngine):
         taps = 2 * params.half_length + 1
         min_taps = max(1, int(np.ceil(params.min_fraction * taps - 1e-9)))
         t_d = to_device(c, "taps", tap_offsets(params), wp.vec2i)
-        self._launch(_lines, n, [v_d, w, h, t_d, taps, int(params.orientations), min_taps, best, best_k])
+        lo = float(max(params.min_value, -3.0e38))
+        self._launch(_lines, n, [v_d, w, h, t_d, taps, int(params.orientations), min_taps, lo, best, best_k])
         return to_host(best, n).reshape(h, w), to_host(best_k, n).reshape(h, w)
 
 

@@ -40,12 +40,15 @@ class LocalFitParams:
     """radius: window half-width (px), >= 1. focal: focal length (px).
     reach_factor: neighbours farther than ``reach_factor * radius * z / focal`` from the pixel
     in 3-D are on another surface (default 3: a surface may slope 70 degrees away from the camera).
-    min_neighbors: fewer neighbours give no fit (default 6)."""
+    min_neighbors: fewer neighbours give no fit (default 6).
+    stride: every this-many-th row and column of the window is read (1: all; a plane needs a
+    few dozen points, not the 225 of a 15 x 15 window)."""
 
     radius: int = 4
     focal: float = 525.0
     reach_factor: float = 3.0
     min_neighbors: int = 6
+    stride: int = 1
 
     def __post_init__(self) -> None:
         if not (isinstance(self.radius, (int, np.integer)) and 1 <= self.radius <= 32):
@@ -54,6 +57,8 @@ class LocalFitParams:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise InputError(f"local fit: {name} must be a positive number, got {v}")
+        if not (isinstance(self.stride, (int, np.integer)) and 1 <= self.stride <= self.radius):
+            raise InputError(f"local fit: stride must be an integer 1-radius, got {self.stride}")
         if self.min_neighbors < 3:
             raise InputError(f"local fit: min_neighbors must be >= 3, got {self.min_neighbors}")
 
@@ -66,7 +71,7 @@ class LocalFitResult:
 
 @wp.kernel(enable_backward=False)
 def _fit(points: wp.array(dtype=wp.vec3), mask: wp.array(dtype=wp.uint8), width: int, height: int, r: int,
-         reach_scale: float, min_nb: int, residual: wp.array(dtype=float), normal: wp.array(dtype=wp.vec3),
+         stride: int, reach_scale: float, min_nb: int, residual: wp.array(dtype=float), normal: wp.array(dtype=wp.vec3),
          n: int, chunk: int):
     t = wp.tid()
     i = t * chunk
@@ -90,11 +95,15 @@ def _fit(points: wp.array(dtype=wp.vec3), mask: wp.array(dtype=wp.uint8), width:
             syy = wp.float64(0.0)
             syz = wp.float64(0.0)
             szz = wp.float64(0.0)
-            yy = wp.max(0, y - r)
+            yy = y - r
             y1 = wp.min(height - 1, y + r)
+            while yy < 0:
+                yy += stride
             while yy <= y1:
-                xx = wp.max(0, x - r)
+                xx = x - r
                 x1 = wp.min(width - 1, x + r)
+                while xx < 0:
+                    xx += stride
                 while xx <= x1:
                     j = yy * width + xx
                     q = points[j]
@@ -114,8 +123,8 @@ def _fit(points: wp.array(dtype=wp.vec3), mask: wp.array(dtype=wp.uint8), width:
                             syy += dy * dy
                             syz += dy * dz
                             szz += dz * dz
-                    xx += 1
-                yy += 1
+                    xx += stride
+                yy += stride
             if cnt >= min_nb:
                 inv = wp.float64(1.0) / wp.float64(cnt)
                 mx = sx * inv
@@ -154,7 +163,7 @@ class LocalPlaneFit(ChunkedEngine):
         m_d = to_device(c, "mask", m.reshape(-1), wp.uint8)
         res = c.get("residual", n, wp.float32)
         nrm = c.get("normal", n, wp.vec3)
-        self._launch(_fit, n, [p_d, m_d, w, h, int(params.radius),
+        self._launch(_fit, n, [p_d, m_d, w, h, int(params.radius), int(params.stride),
                                float(params.reach_factor * params.radius / params.focal),
                                int(params.min_neighbors), res, nrm], gpu_chunk=1)
         return LocalFitResult(to_host(res, n).reshape(h, w), to_host(nrm, n).reshape(h, w, 3))

@@ -151,32 +151,57 @@ def interface_evidence(path: np.ndarray, centres: np.ndarray, pairs, ca, cb, loc
 # Contact lines (one object, no gap): term -> (no evidence, full evidence).
 CONTACT_RAMPS: dict[str, tuple[float, float]] = {
     "side_angle": (30.0, 60.0),
-    "residual_px": (1.2, 0.5),
+    "residual_px": (2.0, 0.8),
     "marked": (0.6, 0.9),
-    "marks_per_pixel": (0.8, 1.5),
+    "marks_per_pixel": (0.3, 0.7),
     "balance": (0.2, 0.35),
 }
+FLAT_RAMP = (20.0, 10.0)  # side angle (deg): parallel sides (a tight gap's, a lap's) full below 10
 
 
-def contact_confidence(terms: dict[str, float]) -> tuple[float, dict[str, float]]:
-    """Confidence in [0, 1] of a contact line (``_contact``) and its scores per term.
+def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dict[str, float], str]:
+    """Confidence in [0, 1] of a contact line (``_contact``), its scores per term, and the joint
+    the evidence says it is (``fillet``, ``lap``, ``butt``; ``""`` when none).
 
-    The key evidence is a crease between two surfaces: ``side_angle``, the angle (deg)
-    between the mean normals of the surfaces either side of the line (a T or corner
-    fillet bends by 45-90 degrees; a line drawn across one smooth surface bends by a few
-    degrees at most), together with ``residual_px``, the RMS distance (px) of the marks to
-    the line (a crease marks a line a pixel wide; scattered creases do not). With
-    ``K = s_angle s_residual`` and ``G`` the geometric mean of the scores of ``marked``,
-    ``marks_per_pixel`` and ``balance``, the confidence is ``sqrt(K G)``.
+    Three kinds of key evidence, each a product of scores, the best one counting:
 
-    A lap joint seen from above has parallel surfaces either side of its step: it gets
-    no bend score and is refused. (On the simulator's Kinect v2 and OAK-D models no step
-    measure separated true lap steps from lines drawn over curved surfaces; see README,
-    Limitations.)
+    - **crease** (T or corner fillet): ``side_angle``, the angle (deg) between the mean normals
+      of the surfaces either side of the line (a T or corner fillet bends by 45-90 degrees; a
+      line drawn across one smooth surface by a few at most), times ``residual_px``, the RMS
+      distance (px) of the marks to the line, and ``behind`` (the line lies behind its
+      flanks: a concave crease, not a convex edge; see the step);
+    - **step** (lap): parallel sides (``side_angle`` at most 10-20 degrees) a step apart
+      (``step_m``, side B's median distance to side A's plane: ``groove.min_step`` to twice that
+      is the ramp, above ``groove.max_step`` no lap), the line lying behind its flanks
+      (``groove_sigma``, ``_groove.groove_strength``) and ``residual_px``;
+    - **groove** (tight butt joint): parallel sides with no step (``step_m`` below half of
+      ``groove.min_step``, full at a quarter: flush plates; between flush and a lap's step the
+      line is neither, and refused) and the line behind its flanks by
+      ``groove.min_groove_sigma`` (none) to twice that (full), and ``residual_px``.
+
+    With ``K`` the best key and ``G`` the geometric mean of the scores of ``marked``,
+    ``marks_per_pixel`` and ``balance``, the confidence is ``sqrt(K G)``. Every threshold is a
+    geometric property in physical units or in the frame's own noise sigmas, not a value of
+    one simulated sensor.
     """
+    from weldseam.seam.params import GrooveStage
+
+    g = params.groove if params is not None else GrooveStage()
     scores = {k: _ramp(float(terms.get(k, np.nan)), *r) for k, r in CONTACT_RAMPS.items()}
-    key = scores["side_angle"] * scores["residual_px"]
+    angle = float(terms.get("side_angle", np.nan))
+    step = float(terms.get("step_m", np.nan))
+    flat = _ramp(angle, *FLAT_RAMP)
+    behind = _ramp(float(terms.get("groove_sigma", np.nan)), g.min_groove_sigma, 2.0 * g.min_groove_sigma)
+    lap_step = _ramp(step, g.min_step, 2.0 * g.min_step) * float(step <= g.max_step)
+    flush = _ramp(step, 0.5 * g.min_step, 0.25 * g.min_step)
+    scores["behind"] = behind
+    keys = {"fillet": scores["side_angle"] * behind * scores["residual_px"],
+            "lap": flat * lap_step * behind * scores["residual_px"],
+            "butt": flat * flush * behind * scores["residual_px"]}
+    joint = max(keys, key=keys.get)
+    key = keys[joint]
+    scores["key"] = key
     rest = np.array([scores[k] for k in ("marked", "marks_per_pixel", "balance")])
     if key <= 0 or np.any(rest <= 0):
-        return 0.0, scores
-    return float(np.sqrt(key * np.exp(np.mean(np.log(rest))))), scores
+        return 0.0, scores, ""
+    return float(np.sqrt(key * np.exp(np.mean(np.log(rest))))), scores, joint

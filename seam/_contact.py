@@ -6,7 +6,9 @@ outline (its own silhouette does not count):
 
 - concave creases: high-curvature edges across which the normals converge, where
   touching parts meet (fillet and lap joints);
-- depth jumps inside the object: one half's rim stepping down to the other.
+- depth jumps inside the object: one half's rim stepping down to the other;
+- groove marks (``_groove``): lines of pixels behind their local surface (a
+  tight gap, a crease, the foot of a lap's step), when the caller found them.
 
 The seam is the longest curve these marks form: the same principal-curve fit
 as the weld path, required to be long and densely marked along its length.
@@ -21,11 +23,14 @@ import numpy as np
 
 from weldseam.cloud.pixels import erode
 from weldseam.kernels import nearest_neighbor, radius_count
+from weldseam.seam._groove import GrooveMarks, groove_strength, trim_ends
 from weldseam.seam._path import fit_path
 
 MIN_MARKED = 0.6     # fraction of the curve's length with marks within 3 px
 MIN_MARKS_PER_PIXEL = 0.8
 MIN_BALANCE = 0.2    # the smaller side of the object holds at least this fraction
+CREASE_DEG = 30.0     # sides bending by this much meet in a crease (a T, a corner fillet)
+FLAT_SIDES_DEG = 15.0  # surfaces either side of a tight gap or a lap's step are this parallel at most
 
 
 def _balance(obj: np.ndarray, path: np.ndarray, normals: np.ndarray, device: str | None) -> float:
@@ -67,6 +72,93 @@ def _two_surfaces(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footpr
     return float(np.degrees(np.arccos(np.clip(abs(cos), -1.0, 1.0)))), step
 
 
+def workpiece_object(flat: np.ndarray, objects: list[np.ndarray]) -> np.ndarray | None:
+    """The object the seam is looked for on: of the six largest, the one of largest extent.
+
+    The camera is set up to see the workpiece; clutter is tools, fixtures, offcuts, and a
+    crease or a step on one is no reason to weld there."""
+    # Every 8th point: an extent to a few millimetres, at an eighth of the gathering.
+    extents = [float(np.linalg.norm(np.ptp(flat[o[::8]], axis=0))) if len(o) >= 8 else 0.0 for o in objects[:6]]
+    if not extents:
+        return None
+    return objects[int(np.argmax(extents))]
+
+
+def _on_surface(points: np.ndarray, idx: np.ndarray, groove: GrooveMarks) -> np.ndarray:
+    """Points of pixels ``idx`` moved along their rays onto their local plane (a pixel that sees
+    into a tight gap lies below the surface the seam is drawn on)."""
+    p = points[idx].astype(np.float64)
+    e = groove.residual.reshape(-1)[idx].astype(np.float64)
+    n = groove.normal.reshape(-1, 3)[idx].astype(np.float64)
+    np_ = (n * p).sum(1)
+    ok = np.isfinite(e) & np.isfinite(np_) & (np_ < -1e-9)
+    scale = np.ones(len(p))
+    scale[ok] = 1.0 + e[ok] / np_[ok]
+    return p * scale[:, None]
+
+
+def _path_pixels(path: np.ndarray, focal_xy: tuple[float, float, float, float], footprint: float,
+                 spacing: float, every: bool = False) -> np.ndarray:
+    """The path's image samples (row, col), about one per pixel of its length (``every``: one per
+    path sample)."""
+    fx, fy, cx, cy = focal_xy
+    step = 1 if every else max(1, int(round(footprint / max(spacing, 1e-9))))
+    q = path[::step]
+    return np.stack([fy * q[:, 1] / q[:, 2] + cy, fx * q[:, 0] / q[:, 2] + cx], 1)
+
+
+def _side_planes(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footprint: float,
+                 device: str | None):
+    """Least-squares planes ``(centroid, unit normal towards the camera)`` of the object's points
+    2-8 px either side of the line (as :func:`_two_surfaces` splits them), or None."""
+    d, k = nearest_neighbor(obj, path, 8.0 * footprint, device=device)
+    ok = np.isfinite(d) & (d >= 2.0 * footprint) & np.isfinite(normals).all(1)
+    if ok.sum() < 20:
+        return None
+    p, n, kk = obj[ok], normals[ok], k[ok]
+    t = np.gradient(path, axis=0)[kk]
+    side = ((p - path[kk]) * np.cross(t, n)).sum(1) > 0
+    planes = []
+    for sel in (side, ~side):
+        if sel.sum() < 10:
+            return None
+        q = p[sel]
+        c = q.mean(0)
+        _, vecs = np.linalg.eigh((q - c).T @ (q - c))
+        nv = vecs[:, 0] if vecs[:, 0] @ c < 0 else -vecs[:, 0]
+        planes.append((c, nv))
+    return planes
+
+
+def _snap(path: np.ndarray, planes, kind: str, footprint: float) -> np.ndarray:
+    """The path moved onto where the joint's geometry puts it, when that is within 2 px:
+
+    - ``crease``: onto the line where the two side planes meet (the corner of a T or fillet:
+      the marks of a crease spread over the pixels around it, the planes do not);
+    - ``step``: along its camera ray onto the lower (farther) plane (the foot of a lap's step:
+      the marks lie at the foot in the image, but a pixel there mixes the step's face, the
+      upper plate's edge and the lower plate, so its depth is not the foot's)."""
+    (ca, na), (cb, nb) = planes
+    if kind == "crease":
+        u = np.cross(na, nb)
+        if np.linalg.norm(u) < 0.5:  # planes within 30 degrees: no well-defined corner line
+            return path
+        u /= np.linalg.norm(u)
+        # The point of both planes nearest the path's centroid.
+        m = path.mean(0)
+        a = np.stack([na, nb, u])
+        x0 = np.linalg.solve(a, np.array([na @ ca, nb @ cb, u @ m]))
+        q = x0 + ((path - x0) @ u)[:, None] * u
+    else:
+        c, n = (ca, na) if abs(na @ ca) > abs(nb @ cb) else (cb, nb)
+        den = path @ n
+        if np.any(np.abs(den) < 1e-9):
+            return path
+        q = path * ((c @ n) / den)[:, None]
+    moved = np.linalg.norm(q - path, axis=1)
+    return q if np.median(moved) <= 2.0 * footprint else path
+
+
 @dataclass
 class ContactLine:
     path: np.ndarray        # (K, 3) principal curve through the marks
@@ -77,53 +169,66 @@ class ContactLine:
 
 
 def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarray, concave: np.ndarray,
-                 normals: np.ndarray, noise_k: float, focal: float, params, device: str | None
-                 ) -> ContactLine | None:
+                 normals: np.ndarray, noise_k: float, focal: float, params, device: str | None,
+                 groove: GrooveMarks | None = None, camera: tuple[float, float, float, float] | None = None,
+                 why: list | None = None) -> ContactLine | None:
+    """The contact line on the workpiece object (:func:`workpiece_object`); ``groove`` adds its
+    marks and the groove evidence (``camera``: fx, fy, cx, cy of the crop's pixels)."""
     shape = jumps.shape
     flat = points.reshape(-1, 3)
     best = None
-    # The workpiece is the largest thing on the table (the camera is set up to see it;
-    # clutter is tools, fixtures, offcuts): only the object of largest extent is tried,
-    # because a crease or a step on a smaller one is no reason to weld there.
-    extents = [float(np.linalg.norm(np.ptp(flat[o], axis=0))) for o in objects[:6]]
-    if not extents:
+    why = [] if why is None else why  # the reasons a candidate line was rejected, for the caller
+    obj = workpiece_object(flat, objects)
+    if obj is None:
         return None
-    objects = [objects[int(np.argmax(extents))]]
-    for obj in objects:
-        mask = np.zeros(jumps.size, dtype=bool)
-        mask[obj] = True
-        mask = mask.reshape(shape)
-        inner = erode(mask, 2)
-        crease = concave & inner
-        marks_mask = crease | (jumps & inner)
-        idx = np.flatnonzero(marks_mask.reshape(-1))
+    mask = np.zeros(jumps.size, dtype=bool)
+    mask[obj] = True
+    mask = mask.reshape(shape)
+    inner = erode(mask, 2)
+    crease = concave & inner
+    # Candidate mark sets: the three strongest lines of groove marks (linked and checked for
+    # lining up in ``_groove``), or without them the creases and depth jumps inside the object.
+    if groove is not None and groove.lines:
+        candidates = [(np.sort(f[inner.reshape(-1)[f]]), True) for f in groove.lines[:3]]
+    else:
+        candidates = [(np.flatnonzero(((groove.marks if groove is not None else crease)
+                                       | (jumps & inner)).reshape(-1)), False)]
+    for idx, linked in candidates:
         if len(idx) < 10:
+            why.append("contact line: fewer than 10 marks on the object")
             continue
         marks = flat[idx].astype(np.float64)
-        # Marks on a line have neighbours along it; scattered noise does not.
         z = float(np.median(marks[:, 2]))
-        dense = radius_count(marks, marks, 3.0 * z / focal, device=device) >= 4
-        marks, idx = marks[dense], idx[dense]
-        if len(idx) < 10:
-            continue
+        if not linked:
+            # Marks on a line have neighbours along it; scattered noise does not.
+            dense = radius_count(marks, marks, 3.0 * z / focal, device=device) >= 4
+            marks, idx = marks[dense], idx[dense]
+            if len(idx) < 10:
+                why.append("contact line: marks do not line up")
+                continue
         path, _ = fit_path(marks, params, device)
         if len(path) < 2:
+            why.append("contact line: no curve through the marks")
             continue
         length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
         d, _ = nearest_neighbor(path, marks, 3.0 * z / focal, device=device)
         marked = float(np.isfinite(d).mean())
         if length < params.interface.min_seam_length or marked < MIN_MARKED:
+            why.append("contact line: too short or too sparsely marked")
             continue
         # A line of marks has about one per pixel of its length; a few clumps do not.
         extent = float(np.linalg.norm(path[-1] - path[0]))
-        if extent < params.interface.min_seam_length or len(marks) < MIN_MARKS_PER_PIXEL * extent / (z / focal):
+        if extent < params.interface.min_seam_length or (
+                not linked and len(marks) < MIN_MARKS_PER_PIXEL * extent / (z / focal)):
+            why.append("contact line: fewer marks than pixels along it")
             continue
         # A joint divides its object in two; a line along an object's own edge does not.
         balance = _balance(flat[obj].astype(np.float64), path, normals.reshape(-1, 3)[obj], device)
         if balance < MIN_BALANCE:
+            why.append("contact line: does not divide the object")
             continue
         score = length * marked
-        if best is None or score > best[0]:
+        if best is None or (not linked and score > best[0]):
             crease_fraction = float(crease.reshape(-1)[idx].mean())
             kind = "touching" if crease_fraction > 0.5 else "tight"
             dm, _ = nearest_neighbor(marks, path, 6.0 * z / focal, device=device)
@@ -131,8 +236,31 @@ def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarra
             residual_px = float(np.sqrt(np.mean(dm[near] ** 2)) / (z / focal)) if near.any() else np.inf
             angle, step = _two_surfaces(flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj], path,
                                         z / focal, device)
-            terms = {"side_angle": angle, "step_px": step / (z / focal), "marked": marked, "marks_per_pixel": len(marks) * (z / focal) / extent, "balance": balance,
+            terms = {"side_angle": angle, "step_px": step / (z / focal), "step_m": step, "marked": marked,
+                     "marks_per_pixel": len(marks) * (z / focal) / extent, "balance": balance,
                      "crease_fraction": crease_fraction, "near_fraction": float(near.mean()),
                      "residual_px": residual_px, "length_px": length / (z / focal)}
+            if groove is not None and camera is not None:
+                planes = _side_planes(flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj], path, z / focal,
+                                      device)
+                fp = z / focal
+                window = max(3, int(round(3.0 * fp / params.path.spacing)))  # 3 px of path
+                path = trim_ends(groove, path, _path_pixels(path, camera, fp, params.path.spacing, every=True),
+                                 window)
+                if planes is not None and angle >= CREASE_DEG:
+                    path = _snap(path, planes, "crease", z / focal)
+                elif planes is not None and angle < FLAT_SIDES_DEG and step >= params.groove.min_step:
+                    path = _snap(path, planes, "step", z / focal)
+                if angle < FLAT_SIDES_DEG and step < params.groove.min_step:
+                    # Flush sides: a tight gap, whose marks see into it; the seam is on the surface.
+                    on_surface = _on_surface(flat, idx, groove)
+                    refit, _ = fit_path(on_surface, params, device)
+                    if len(refit) >= 2:
+                        path = refit
+                        marks = on_surface
+                terms["groove_sigma"] = groove_strength(
+                    groove, _path_pixels(path, camera, z / focal, params.path.spacing))
             best = (score, ContactLine(path=path, marks=marks, kind=kind, pixels=obj, terms=terms))
+            if linked:
+                break  # the candidates come strongest first: the first that passes is the seam
     return None if best is None else best[1]

@@ -184,4 +184,7 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
     to_b = k >= len(core_a)
     pa = np.sort(np.concatenate([core_a, rest[to_a]]))
     pb = np.sort(np.concatenate([core_b, rest[to_b]]))
-    return Workpiece([Part(pa, flat[pa]), Part(pb, flat[pb])], barrier=barrier, objects=objects)
+    # The objects and marks travel along: when the two parts turn out not to be a joint, the
+    # caller looks for a contact line on the workpiece object instead.
+    return Workpiece([Part(pa, flat[pa]), Part(pb, flat[pb])], barrier=barrier, objects=objects, jumps=jumps,
+                     concave=concave)

@@ -143,6 +143,33 @@ class PathStage:
 
 
 @dataclass(frozen=True)
+class GrooveStage:
+    fit_radius: float = 0.010
+    """Half-width (m on the surface) of the local plane fit whose residual shows a joint
+    without a visible gap (tight gaps, creases, step feet): wide enough to span a 4 mm gap
+    and the pixels either side, narrow enough that a 30 mm cylinder is still a plane in it
+    (sagitta 1.7 mm, seen as a constant offset); 2-12 px."""
+    line_half_length: float = 0.020
+    """Half-length (m) of the oriented segments along which the residual is averaged: a
+    seam is straight over 40 mm (the tightest wavy cut curves less than a pixel off it),
+    noise is not; 3-24 px."""
+    orientations: int = 12
+    """Directions of the oriented segments (15 degrees apart)."""
+    mark_sigma: float = 3.0
+    """A pixel marks a joint when the best segment through it lies this many sigmas
+    (of the mean of its taps) behind the local surface."""
+    min_groove_sigma: float = 3.0
+    """A contact line without a crease or a step counts as a groove only when its pixels lie
+    behind their flanks by this many sigmas over the whole line (``_groove.groove_strength``):
+    no evidence below, full evidence at twice this."""
+    min_step: float = 0.002
+    """A lap joint's step (m) between two parallel surfaces is at least this high (thin sheet);
+    full evidence at twice this."""
+    max_step: float = 0.030
+    """Steps higher than this (m) are not a lap of plates (a box on a box)."""
+
+
+@dataclass(frozen=True)
 class ConfidenceStage:
     min_confidence: float = 0.4
     """A seam whose confidence (0..1, ``seam/_confidence.py``: how much of the path rests on
@@ -162,6 +189,7 @@ class SeamParams:
     edges: EdgeStage = field(default_factory=EdgeStage)
     interface: InterfaceStage = field(default_factory=InterfaceStage)
     path: PathStage = field(default_factory=PathStage)
+    groove: GrooveStage = field(default_factory=GrooveStage)
     confidence: ConfidenceStage = field(default_factory=ConfidenceStage)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:

@@ -50,7 +50,8 @@ from weldseam.cloud.pixels import dilate
 from weldseam.kernels import (EDGELABEL_HIGH_CURVATURE, EdgeParams, LabelProximity, NormalParams, detect_edges,
                               estimate_normals, nearest_neighbor, resolve_device)
 from weldseam.seam._confidence import contact_confidence, interface_evidence
-from weldseam.seam._contact import find_contact
+from weldseam.seam._contact import find_contact, workpiece_object
+from weldseam.seam._groove import groove_marks
 from weldseam.seam._interface import mutual_pairs, rim_candidates, rim_proper
 from weldseam.seam._parts import find_workpiece
 from weldseam.seam._path import (SurfaceSamples, fit_path, gap_along, seam_centres, select_on_path,
@@ -212,8 +213,18 @@ class SeamExtractor:
         if len(work.parts) < 2:
             if not work.objects:
                 return fail(work.reason or "one part only")
-            return self._contact(points, work, nres.normals, support.noise_k, focal, timer, meta, dbg, fail)
-        return self._interface(work, nres.normals, focal, timer, meta, dbg, fail, points, valid, support.noise_k)
+            camera = (intr.fx, intr.fy, intr.cx - roi.x0, intr.cy - roi.y0) if intr else None
+            return self._contact(points, work, nres.normals, support.noise_k, focal, timer, meta, dbg, fail,
+                                 camera)
+        result = self._interface(work, nres.normals, focal, timer, meta, dbg, fail, points, valid, support.noise_k)
+        if result.ok or not work.objects:
+            return result
+        # Two parts that are no joint (a stereo shadow splits a T joint's plates, an occluding
+        # edge a lap's): the joint may still be a line on the workpiece object.
+        camera = (intr.fx, intr.fy, intr.cx - roi.x0, intr.cy - roi.y0) if intr else None
+        contact = self._contact(points, work, nres.normals, support.noise_k, focal, timer, meta, dict(dbg), fail,
+                                camera)
+        return contact if contact.ok or contact.confidence > result.confidence else result
 
     def _smoothing(self, points: np.ndarray, object_mask: np.ndarray, focal: float) -> float:
         """Normal window (px): the parameter, or 5 mm on the objects' surface (3-10 px)."""
@@ -286,13 +297,24 @@ class SeamExtractor:
                           confidence=confidence, timings_ms=timer.total(), debug=dbg, **meta)
 
     # -- one object holding both halves ------------------------------------------------------
-    def _contact(self, points, work, normals, noise_k, focal, timer, meta, dbg, fail) -> SeamResult:
+    def _contact(self, points, work, normals, noise_k, focal, timer, meta, dbg, fail, camera=None) -> SeamResult:
         p = self.params
+        # The marks of a joint without a visible gap, on the workpiece object only.
+        groove = None
+        obj = workpiece_object(points.reshape(-1, 3), work.objects)
+        if obj is not None and camera is not None:
+            obj_mask = np.zeros(work.jumps.size, dtype=bool)
+            obj_mask[obj] = True
+            groove = groove_marks(points, obj_mask.reshape(work.jumps.shape), focal, p, self.device)
+            if groove is not None:
+                dbg["groove_marks"] = dbg["roi"].paste(groove.marks)
+        timer.lap("groove")
+        why: list[str] = []
         line = find_contact(points, work.objects, work.jumps, work.concave, normals, noise_k, focal, p,
-                            self.device)
+                            self.device, groove=groove, camera=camera, why=why)
         timer.lap("contact")
         if line is None:
-            return fail(work.reason or "one part only")
+            return fail("; ".join([work.reason or "one part only", *why[:1]]))
         path = line.path
         flat = points.reshape(-1, 3)
         obj = flat[line.pixels].astype(np.float64)
@@ -308,10 +330,10 @@ class SeamExtractor:
         timer.lap("path")
         dbg["centres"] = line.marks
         dbg["evidence"] = {k: round(float(v), 4) for k, v in (line.terms or {}).items()}
-        confidence, scores = contact_confidence(line.terms or {})
+        confidence, scores, joint = contact_confidence(line.terms or {}, p)
         timer.lap("confidence")
         if confidence < p.confidence.min_confidence:
             return self._unsure(confidence, scores, timer, meta, dbg | {"path": path})
         return SeamResult("ok", seam_points=seam_points, seam_side=np.zeros(len(seam_points), np.int8),
-                          path=path, torch_dir=torch, length_m=length, gap_m=0.0, joint=line.kind,
+                          path=path, torch_dir=torch, length_m=length, gap_m=0.0, joint=joint or line.kind,
                           confidence=confidence, timings_ms=timer.total(), debug=dbg, **meta)

@@ -32,14 +32,16 @@ def _oracle_fit(pts, mask, prm):
     h, w = mask.shape
     res = np.full((h, w), np.nan)
     nrm = np.full((h, w, 3), np.nan)
-    r = prm.radius
+    r, st = prm.radius, prm.stride
     for y in range(h):
         for x in range(w):
             p = pts[y, x].astype(np.float64)
             if not mask[y, x] or not np.isfinite(p).all():
                 continue
-            win = pts[max(0, y - r):y + r + 1, max(0, x - r):x + r + 1].reshape(-1, 3).astype(np.float64)
-            wm = mask[max(0, y - r):y + r + 1, max(0, x - r):x + r + 1].reshape(-1)
+            rows = [yy for yy in range(y - r, y + r + 1, st) if 0 <= yy < h]
+            cols = [xx for xx in range(x - r, x + r + 1, st) if 0 <= xx < w]
+            win = pts[np.ix_(rows, cols)].reshape(-1, 3).astype(np.float64)
+            wm = mask[np.ix_(rows, cols)].reshape(-1)
             q = win[wm & np.isfinite(win).all(1)]
             q = q[np.linalg.norm(q - p, axis=1) <= prm.reach_factor * r * p[2] / prm.focal]
             if len(q) < prm.min_neighbors:
@@ -53,9 +55,10 @@ def _oracle_fit(pts, mask, prm):
 
 
 @pytest.mark.parametrize("device,parallel", DEVICES)
-def test_local_fit_matches_numpy(device, parallel):
+@pytest.mark.parametrize("stride", [1, 2])
+def test_local_fit_matches_numpy(device, parallel, stride):
     pts, mask = _plate_with_groove()
-    prm = LocalFitParams(radius=3, focal=500.0)
+    prm = LocalFitParams(radius=3 if stride == 1 else 4, focal=500.0, stride=stride)
     out = LocalPlaneFit(device, _parallel=parallel)(pts, mask, prm)
     ref, nref = _oracle_fit(pts, mask, prm)
     assert (np.isnan(out.residual) == np.isnan(ref)).all()
@@ -86,7 +89,7 @@ def _oracle_lines(values, prm):
         for x in range(w):
             if not np.isfinite(values[y, x]):
                 continue
-            for k in range(prm.orientations):
+            for k in range(prm.orientations):  # (min_value is applied by the caller)
                 a = np.pi * k / prm.orientations
                 vals = []
                 for t in range(-prm.half_length, prm.half_length + 1):
@@ -103,9 +106,11 @@ def test_line_means_match_numpy(device, parallel):
     rng = np.random.default_rng(3)
     vals = rng.normal(0, 1, (30, 41)).astype(np.float32)
     vals[rng.random(vals.shape) < 0.1] = np.nan
-    prm = LineFilterParams(half_length=4, orientations=8)
+    prm = LineFilterParams(half_length=4, orientations=8, min_value=-0.5)
     best, k = LineFilter(device, _parallel=parallel)(vals, prm)
     ref, kref = _oracle_lines(vals, prm)
+    ref[vals < -0.5] = np.nan
+    kref[vals < -0.5] = -1
     assert (np.isnan(best) == np.isnan(ref)).all()
     ok = np.isfinite(ref)
     np.testing.assert_allclose(best[ok], ref[ok], atol=1e-5)

@@ -1,0 +1,238 @@
+"""Beyond the paper: the marks a joint leaves on one object's surface where no gap is seen.
+
+A tight gap (1-4 mm: 0.4-2 pixels), a T or corner fillet and a lap joint all
+leave the same kind of trace in an organized cloud: a line of pixels lying
+*behind* the surface their neighbours form. In a tight gap some pixels see into
+the gap (or, on a sensor that averages over its pixel, read a mixed, deeper
+depth); a concave crease lies behind the chord of its two faces; the foot of a
+lap's step lies behind the plane that its window fits across the step.
+
+The stage measures exactly that, in the units of the frame's own noise:
+
+1. per pixel of the workpiece, the residual ``e = n . (c - p)`` of its local plane
+   fit (``kernels.local_fit``; window ``groove.fit_radius`` on the surface, jump-aware);
+2. ``z = (e - median e) / s`` with ``s`` the residual's robust spread over the
+   workpiece (1.4826 MAD): no noise model of a particular sensor is assumed;
+3. the best oriented line mean of ``z`` through each pixel (``kernels.line_filter``;
+   segments ``2 groove.line_half_length`` long), times ``sqrt`` of its tap count:
+   a line's significance in sigmas, ``T``;
+4. marks: pixels whose ``T`` is at least ``groove.mark_sigma`` and a maximum across
+   their line's direction (non-maximum suppression), inside the object's outline.
+
+``_contact`` fits the seam through these marks (with the creases and depth jumps
+it already has), and ``groove_strength`` measures along a fitted line how far
+its pixels lie behind the surface, the evidence that a seam without a crease is
+a joint and not a line drawn over a smooth surface.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from weldseam.cloud.pixels import erode
+from weldseam.kernels.line_filter import LineFilterParams, line_means
+from weldseam.kernels.local_fit import LocalFitParams, local_plane_residual
+
+MAD_TO_SIGMA = 1.4826
+LINK_ANGLE_DEG = 20.0  # linked marks' directions agree this well (a seam curves less over 2 segments)
+
+
+@dataclass
+class GrooveMarks:
+    marks: np.ndarray        # (H, W) bool, the crop's pixels marked
+    lines: list              # flat crop indices of the marks linked into lines, strongest first
+    z: np.ndarray            # (H, W) float32, residual in robust sigmas (NaN off the workpiece)
+    residual: np.ndarray     # (H, W) float32, m
+    normal: np.ndarray       # (H, W, 3) float32, the local planes' normals
+    sigma: float             # m, the residual's robust spread
+    footprint: float         # m per pixel at the workpiece
+
+
+def _box(mask: np.ndarray, pad: int) -> tuple[slice, slice]:
+    ys, xs = np.nonzero(mask)
+    h, w = mask.shape
+    return (slice(max(0, ys.min() - pad), min(h, ys.max() + 1 + pad)),
+            slice(max(0, xs.min() - pad), min(w, xs.max() + 1 + pad)))
+
+
+def _lines(marks: np.ndarray, ang: np.ndarray, strength: np.ndarray, half: int, min_support: int = 2
+           ) -> list[np.ndarray]:
+    """The marks linked into lines, strongest first: flat indices (into ``marks``) per line.
+
+    Two marks link when each lies on the other's line (within ``2 half`` px along its direction
+    and 1.5 px across) and their directions agree within ``LINK_ANGLE_DEG``; a mark with fewer
+    than ``min_support`` links is noise. A line's strength is the sum of its marks' ``strength``
+    (significance in sigmas): a seam is long and consistently behind its surface, noise peaks
+    stand alone or in short, weak clumps. Links are looked up in the image along each mark's
+    own direction (``O(marks x segment)``, not all pairs)."""
+    h, w = marks.shape
+    ys, xs = np.nonzero(marks)
+    m = len(ys)
+    if m == 0:
+        return []
+    index = np.full(marks.shape, -1, dtype=np.int64)
+    index[ys, xs] = np.arange(m)
+    a = ang[ys, xs]
+    t = np.stack([np.cos(a), np.sin(a)], 1)
+    nrm = np.stack([-t[:, 1], t[:, 0]], 1)
+    steps = np.concatenate([np.arange(-2 * half, 0), np.arange(1, 2 * half + 1)]).astype(np.float64)
+    src, dst = [], []
+    for across in (-1.0, 0.0, 1.0):
+        qx = np.rint(xs[:, None] + steps[None, :] * t[:, None, 0] + across * nrm[:, None, 0]).astype(np.int64)
+        qy = np.rint(ys[:, None] + steps[None, :] * t[:, None, 1] + across * nrm[:, None, 1]).astype(np.int64)
+        inside = (qx >= 0) & (qx < w) & (qy >= 0) & (qy < h)
+        j = np.where(inside, index[np.clip(qy, 0, h - 1), np.clip(qx, 0, w - 1)], -1)
+        i_idx, k_idx = np.nonzero(j >= 0)
+        src.append(i_idx)
+        dst.append(j[i_idx, k_idx])
+    i, j = np.concatenate(src), np.concatenate(dst)
+    keep = i != j
+    i, j = i[keep], j[keep]
+    # Directions agree, and i lies on j's line as well.
+    same = np.abs((t[i] * t[j]).sum(1)) >= np.cos(np.radians(LINK_ANGLE_DEG))
+    d = np.stack([xs[i] - xs[j], ys[i] - ys[j]], 1).astype(np.float64)
+    across_j = np.abs((d * nrm[j]).sum(1))
+    along_j = np.abs((d * t[j]).sum(1))
+    ok = same & (across_j <= 1.5) & (along_j <= 2 * half)
+    i, j = i[ok], j[ok]
+    if len(i):
+        pair = np.unique(np.stack([np.minimum(i, j), np.maximum(i, j)], 1), axis=0)
+        i, j = pair[:, 0], pair[:, 1]
+    links = np.bincount(i, minlength=m) + np.bincount(j, minlength=m)
+    alive = links >= min_support
+    both = alive[i] & alive[j]
+    i, j = i[both], j[both]
+    # Connected components of the link graph: smallest label spreads over links (with jumps).
+    label = np.arange(m)
+    while True:
+        lo = np.minimum(label[i], label[j])
+        new = label.copy()
+        np.minimum.at(new, i, lo)
+        np.minimum.at(new, j, lo)
+        new = new[new]
+        if np.array_equal(new, label):
+            break
+        label = new
+    flat = ys * w + xs
+    wgt = strength[ys, xs]
+    out = []
+    for r in np.unique(label[alive]):
+        sel = alive & (label == r)
+        if sel.sum() >= 3:
+            out.append((float(wgt[sel].sum()), flat[sel]))
+    out.sort(key=lambda x: -x[0])
+    return [f for _, f in out]
+
+
+def groove_marks(points: np.ndarray, obj_mask: np.ndarray, focal: float, params, device: str | None
+                 ) -> GrooveMarks | None:
+    """Marks of ``obj_mask (H, W)`` (one object of the organized crop ``points``), or None
+    when the object is too small to fit planes on."""
+    g = params.groove
+    if obj_mask.sum() < 50:
+        return None
+    z_obj = float(np.median(points[..., 2][obj_mask]))
+    footprint = z_obj / focal
+    radius = int(np.clip(round(g.fit_radius / footprint), 2, 12))
+    half = int(np.clip(round(g.line_half_length / footprint), 3, 24))
+    # Everything below happens on the object's own rectangle (plus the window's reach).
+    sy, sx = _box(obj_mask, radius + 1)
+    pts, m = points[sy, sx], obj_mask[sy, sx]
+    fit = local_plane_residual(pts, m, LocalFitParams(radius=radius, focal=focal, stride=max(1, radius // 3)),
+                               device=device)
+    e = fit.residual
+    fin = np.isfinite(e)
+    if fin.sum() < 50:
+        return None
+    med = float(np.median(e[fin]))
+    sigma = MAD_TO_SIGMA * float(np.median(np.abs(e[fin] - med)))
+    if not sigma > 0:
+        return None
+    z = ((e - med) / sigma).astype(np.float32)
+    # Only lines through pixels half a sigma behind the median surface are worth the taps: the
+    # maximum across a groove lies on a pixel that sees into it (about a third of the pixels).
+    best, k = line_means(z, LineFilterParams(half_length=half, orientations=g.orientations, min_value=0.5),
+                         device=device)
+    t = best * np.float32(np.sqrt(2 * half + 1))
+    tf = np.where(np.isfinite(t), t, -np.inf)
+    # Non-maximum suppression across each pixel's best direction.
+    h, w = m.shape
+    ang = np.pi * np.maximum(k, 0) / g.orientations
+    ys, xs = np.mgrid[0:h, 0:w]
+    ox, oy = np.rint(-np.sin(ang)).astype(np.int64), np.rint(np.cos(ang)).astype(np.int64)
+    ya, xa = np.clip(ys + oy, 0, h - 1), np.clip(xs + ox, 0, w - 1)
+    yb, xb = np.clip(ys - oy, 0, h - 1), np.clip(xs - ox, 0, w - 1)
+    peak = (tf >= tf[ya, xa]) & (tf >= tf[yb, xb])
+    marks_local = peak & (tf >= g.mark_sigma) & erode(m, 2)
+    lines_local = _lines(marks_local, ang, np.where(np.isfinite(t), t, 0.0), half)
+    # Flat indices of the object's rectangle -> of the crop.
+    h0, w0 = obj_mask.shape
+    lines = []
+    for f in lines_local:
+        yy, xx = np.divmod(f, w)
+        lines.append((yy + sy.start) * w0 + (xx + sx.start))
+
+    def full(a, fill):
+        out = np.full(obj_mask.shape + a.shape[2:], fill, dtype=a.dtype)
+        out[sy, sx] = a
+        return out
+
+    return GrooveMarks(marks=full(marks_local, False), lines=lines, z=full(z, np.float32(np.nan)), residual=full(e, np.float32(np.nan)),
+                       normal=full(fit.normal, np.float32(np.nan)), sigma=sigma, footprint=footprint)
+
+
+def _band(z: np.ndarray, px: np.ndarray, offset: float = 0.0) -> np.ndarray:
+    """Per image sample ``px (K, 2)`` (row, col) of a line: the best ``z`` within a pixel across the
+    line at ``offset`` px to its side (-inf where none)."""
+    k = len(px)
+    h, w = z.shape
+    t = np.gradient(px, axis=0) if k > 1 else np.zeros_like(px)
+    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-9)
+    nrm = np.stack([t[:, 1], -t[:, 0]], 1)
+    best = np.full(k, -np.inf)
+    for d in (-1.0, 0.0, 1.0):
+        q = np.rint(px + (offset + d) * nrm).astype(np.int64)
+        inside = (q[:, 0] >= 0) & (q[:, 0] < h) & (q[:, 1] >= 0) & (q[:, 1] < w)
+        v = np.full(k, np.nan, dtype=np.float64)
+        v[inside] = z[q[inside, 0], q[inside, 1]]
+        best = np.maximum(best, np.where(np.isfinite(v), v, -np.inf))
+    return best
+
+
+def trim_ends(gm: GrooveMarks, path: np.ndarray, path_px: np.ndarray, window: int, level: float = 1.0
+              ) -> np.ndarray:
+    """The path (K, 3) without the ends where its own pixels ``path_px (K, 2)`` stop lying behind
+    the surface: from each end, samples go while the mean band ``z`` (:func:`_band`) over the next
+    ``window`` samples is below ``level`` sigmas. The line means that made the marks reach half a
+    segment past a line's end (a segment still mostly on it); the pixels themselves do not (noise
+    alone: about 0.85)."""
+    b = _band(gm.z, path_px)
+    b = np.where(np.isfinite(b), b, 0.0)
+    k = len(b)
+    if k < 2 * window + 2:
+        return path
+    run = np.convolve(b, np.ones(window) / window, mode="valid")  # run[i]: mean of b[i:i+window]
+    good = np.flatnonzero(run >= level)
+    if len(good) == 0:
+        return path
+    lo, hi = int(good[0]), int(good[-1]) + window
+    return path[lo:hi] if hi - lo >= 2 else path
+
+
+def groove_strength(gm: GrooveMarks, path_px: np.ndarray, flank_px: float = 4.0) -> float:
+    """Significance (sigmas) of a fitted line being a groove: along its image samples
+    ``path_px (K, 2)`` (row, col, float), the mean over samples of the best ``z`` within a
+    pixel across the line, minus the same at ``flank_px`` to either side, times ``sqrt(K)``.
+    On a smooth surface the line and its flanks have the same statistics (0 on average);
+    a groove, crease or step foot lies behind its flanks."""
+    if len(path_px) < 4:
+        return 0.0
+    centre, left, right = _band(gm.z, path_px), _band(gm.z, path_px, -flank_px), _band(gm.z, path_px, flank_px)
+    flank = np.maximum(left, right)  # the stricter comparison: the higher flank
+    ok = np.isfinite(centre) & np.isfinite(flank)
+    if ok.sum() < 4:
+        return 0.0
+    diff = centre[ok] - flank[ok]
+    return float(np.mean(diff) * np.sqrt(ok.sum()) / max(float(np.std(diff)), 0.5))
