@@ -175,8 +175,8 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
       is the ramp, above ``groove.max_step`` no lap), the line lying behind its flanks
       (``groove_sigma``, ``_groove.groove_strength``) and ``residual_px``;
     - **groove** (tight butt joint): parallel sides with no step (``step_m`` below half of
-      ``groove.min_step``, full at a quarter: flush plates; between flush and a lap's step the
-      line is neither, and refused) and the line behind its flanks by
+      ``groove.min_step``, full at a quarter: flush plates, both 2-8 px and 8-16 px from the
+      line (``step_far_m``); between flush and a lap's step the line is neither, and refused) and the line behind its flanks by
       ``groove.min_groove_sigma`` (none) to twice that (full), and ``residual_px``.
 
     With ``K`` the best key and ``G`` the geometric mean of the scores of ``marked``,
@@ -193,7 +193,8 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     flat = _ramp(angle, *FLAT_RAMP)
     behind = _ramp(float(terms.get("groove_sigma", np.nan)), g.min_groove_sigma, 2.0 * g.min_groove_sigma)
     lap_step = _ramp(step, g.min_step, 2.0 * g.min_step) * float(step <= g.max_step)
-    flush = _ramp(step, 0.5 * g.min_step, 0.25 * g.min_step)
+    step_far = float(terms.get("step_far_m", 0.0))
+    flush = _ramp(max(step, step_far), 0.5 * g.min_step, 0.25 * g.min_step)
     scores["behind"] = behind
     keys = {"fillet": scores["side_angle"] * behind * scores["residual_px"],
             "lap": flat * lap_step * behind * scores["residual_px"],

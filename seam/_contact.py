@@ -47,15 +47,15 @@ def _balance(obj: np.ndarray, path: np.ndarray, normals: np.ndarray, device: str
 
 
 def _two_surfaces(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footprint: float,
-                  device: str | None) -> tuple[float, float]:
+                  device: str | None, band: tuple[float, float] = (2.0, 8.0)) -> tuple[float, float]:
     """The surfaces either side of the line: angle (deg) between their mean normals, and the
     step between them (m): side B's median distance to side A's least-squares plane.
 
-    Sides are the object's points ``2-8 px`` from the line (the crease itself left out), split by
+    Sides are the object's points ``band`` (2-8) px from the line (the crease itself left out), split by
     the sign of ``(p - P_k) . (t_k x n_p)``. A crease between two parts bends (fillet, T) or
     steps (lap); a line drawn across one smooth surface does neither."""
-    d, k = nearest_neighbor(obj, path, 8.0 * footprint, device=device)
-    ok = np.isfinite(d) & (d >= 2.0 * footprint) & np.isfinite(normals).all(1)
+    d, k = nearest_neighbor(obj, path, band[1] * footprint, device=device)
+    ok = np.isfinite(d) & (d >= band[0] * footprint) & np.isfinite(normals).all(1)
     if ok.sum() < 20:
         return 0.0, 0.0
     p, n, kk = obj[ok], normals[ok], k[ok]
@@ -128,6 +128,53 @@ def _side_planes(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footpri
         nv = vecs[:, 0] if vecs[:, 0] @ c < 0 else -vecs[:, 0]
         planes.append((c, nv))
     return planes
+
+
+def _lap_foot(path: np.ndarray, obj: np.ndarray, planes, footprint: float, sigma: float,
+              device: str | None) -> np.ndarray | None:
+    """A lap's seam from the upper plate's edge, dropped onto the lower plate.
+
+    The upper plate's top surface ends at its edge, seen from either side (the foot is hidden
+    from the upper side, and a pixel there mixes three surfaces from the lower side). The upper
+    plane's inliers within 8 px of the path, moved along the lower plane's normal onto it, reach
+    across the seam up to the edge: per path sample, the farthest of those within 3 mm along the
+    path (its 95th percentile, across the path towards the lower plate) is where the edge stands
+    over the foot. None when the planes are not those of a step or too few inliers are seen."""
+    (ca, na), (cb, nb) = planes
+    lower, upper = ((ca, na), (cb, nb)) if abs(na @ ca) > abs(nb @ cb) else ((cb, nb), (ca, na))
+    (cl, nl), (cu, nu) = lower, upper
+    d, k = nearest_neighbor(obj, path, 8.0 * footprint, device=device)
+    near = np.isfinite(d)
+    tol = max(0.002, 3.0 * sigma)
+    on_upper = near & (np.abs((obj - cu) @ nu) <= tol) & (np.abs((obj - cl) @ nl) > tol)
+    if on_upper.sum() < 20:
+        return None
+    q = obj[on_upper] - ((obj[on_upper] - cl) @ nl)[:, None] * nl
+    kk = k[on_upper]
+    t = np.gradient(path, axis=0)
+    t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+    across = np.cross(nl, t)
+    base = path - ((path - cl) @ nl)[:, None] * nl
+    # Across-direction pointing from the upper plate towards the lower one.
+    sgn = np.sign(np.median(((q - base[kk]) * across[kk]).sum(1)))
+    across = -sgn * across if sgn != 0 else across
+    out = base.copy()
+    spacing = float(np.median(np.linalg.norm(np.diff(path, axis=0), axis=1))) or 0.001
+    w = max(1, int(round(0.003 / spacing)))
+    u = ((q - base[kk]) * across[kk]).sum(1)
+    order = np.argsort(kk)
+    kk_s, u_s = kk[order], u[order]
+    starts = np.searchsorted(kk_s, np.arange(len(path)) - w)
+    ends = np.searchsorted(kk_s, np.arange(len(path)) + w + 1)
+    shift = np.full(len(path), np.nan)
+    for i in range(len(path)):
+        if ends[i] - starts[i] >= 3:
+            shift[i] = np.percentile(u_s[starts[i]:ends[i]], 95)
+    ok = np.isfinite(shift)
+    if ok.mean() < 0.6:
+        return None
+    shift[~ok] = np.interp(np.flatnonzero(~ok), np.flatnonzero(ok), shift[ok])
+    return out + shift[:, None] * across
 
 
 def _snap(path: np.ndarray, planes, kind: str, footprint: float) -> np.ndarray:
@@ -236,7 +283,12 @@ def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarra
             residual_px = float(np.sqrt(np.mean(dm[near] ** 2)) / (z / focal)) if near.any() else np.inf
             angle, step = _two_surfaces(flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj], path,
                                         z / focal, device)
-            terms = {"side_angle": angle, "step_px": step / (z / focal), "step_m": step, "marked": marked,
+            # Flush sides must stay flush farther out: a line beside a lap's step has its near
+            # bands on the lower plate, its far band on the upper one.
+            _, step_far = _two_surfaces(flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj], path,
+                                        z / focal, device, band=(8.0, 16.0))
+            terms = {"side_angle": angle, "step_px": step / (z / focal), "step_m": step, "step_far_m": step_far,
+                     "marked": marked,
                      "marks_per_pixel": len(marks) * (z / focal) / extent, "balance": balance,
                      "crease_fraction": crease_fraction, "near_fraction": float(near.mean()),
                      "residual_px": residual_px, "length_px": length / (z / focal)}
@@ -250,7 +302,9 @@ def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarra
                 if planes is not None and angle >= CREASE_DEG:
                     path = _snap(path, planes, "crease", z / focal)
                 elif planes is not None and angle < FLAT_SIDES_DEG and step >= params.groove.min_step:
-                    path = _snap(path, planes, "step", z / focal)
+                    foot = _lap_foot(path, flat[obj].astype(np.float64), planes, z / focal,
+                                     groove.sigma, device)
+                    path = foot if foot is not None else _snap(path, planes, "step", z / focal)
                 if angle < FLAT_SIDES_DEG and step < params.groove.min_step:
                     # Flush sides: a tight gap, whose marks see into it; the seam is on the surface.
                     on_surface = _on_surface(flat, idx, groove)

@@ -1,0 +1,68 @@
+"""Joints without a visible gap: T / corner fillet found on its crease, a plain plate refused."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from weldseam.cloud import CameraIntrinsics, Frame
+from weldseam.cloud.frame import depth_to_points
+from weldseam.seam import SeamExtractor
+
+
+def _distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """Brute force, point to segment (the test's own geometry, not the metrics module's)."""
+    a, b = line[:-1], line[1:]
+    ab = b - a
+    out = np.full(len(points), np.inf)
+    for i, p in enumerate(points):
+        t = np.clip(((p - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-18), 0.0, 1.0)
+        out[i] = np.sqrt((((a + t[:, None] * ab) - p) ** 2).sum(1)).min()
+    return out
+
+
+@pytest.fixture(scope="module")
+def extractor():
+    return SeamExtractor(device="cpu")
+
+
+def test_t_joints_are_found_on_their_crease_and_never_far_from_it(extractor):
+    """Simulated T joints (an upright plate on a base plate, no gap) seen by the Kinect v2 model:
+    most get a seam on the inside corner, labelled a fillet; none gets one far from both corners."""
+    from weldseam.sim import render_scene
+
+    found = 0
+    for seed in (5001, 5004, 5009):
+        scene = render_scene("fillet", seed=seed, camera="kinect_v2")
+        result = extractor(scene.frame)
+        if not result.ok:
+            assert result.reason
+            continue
+        corners = [s.centerline for s in scene.truth.seams]
+        d = np.min([_distance_to_polyline(result.path, c) for c in corners], axis=0)
+        assert np.sqrt(np.mean(d ** 2)) < 0.005, f"seed {seed}: a confident seam off the corner"
+        assert result.joint == "fillet" and result.gap_m == 0.0
+        found += 1
+    assert found >= 2
+
+
+def _plate_frame(seed: int) -> Frame:
+    """A 20 x 15 cm plate, 8 mm thick, on a table, seen from 0.9 m at 50 degrees by the Kinect v2
+    model: flat surfaces and convex edges only, no joint."""
+    from weldseam.sim import Renderer, SceneMesh, apply_noise, box, look_at
+
+    intr = CameraIntrinsics(512, 424, 365.5, 365.5, 254.9, 205.4)
+    table = box((1.2, 0.8, 0.04), (0.0, 0.0, -0.02), cell=0.1)
+    plate = box((0.20, 0.15, 0.008), (0.0, 0.0, 0.004))
+    e = np.radians(50.0)
+    pose = look_at(np.array([0.9 * np.cos(e), 0.1, 0.9 * np.sin(e)]), np.zeros(3))
+    out = Renderer(intr).render([SceneMesh(table, 1), SceneMesh(plate, 2)], pose)
+    depth = apply_noise(out.depth, out.normals, intr, "tof", np.random.default_rng(seed))
+    return Frame(points=depth_to_points(depth, intr), intrinsics=intr)
+
+
+def test_a_plain_plate_gets_no_seam(extractor):
+    for seed in (0, 1):
+        result = extractor(_plate_frame(seed))
+        assert result.status == "no_seam", (seed, result.joint, result.confidence, result.length_m)
+        assert result.to_json()["path"] == []
