@@ -174,9 +174,10 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
       (``step_m``, side B's median distance to side A's plane: ``groove.min_step`` to twice that
       is the ramp, above ``groove.max_step`` no lap), the line lying behind its flanks
       (``groove_sigma``, ``_groove.groove_strength``) and ``residual_px``;
-    - **groove** (tight butt joint): parallel sides with no step (``step_m`` below half of
-      ``groove.min_step``, full at a quarter: flush plates, both 2-8 px and 8-16 px from the
-      line (``step_far_m``); between flush and a lap's step the line is neither, and refused) and the line behind its flanks by
+    - **groove** (tight butt joint): parallel sides with no step (``step_m`` below 0.35 of
+      ``groove.min_step``, full at 0.15: flush plates, both 2-8 px and 8-16 px from the line
+      (``step_far_m``; a median over hundreds of points, precise to a tenth of a millimetre);
+      between flush and a lap's step the line is neither, and refused) and the line behind its flanks by
       ``groove.min_groove_sigma`` (none) to twice that (full), and ``residual_px``.
 
     With ``K`` the best key and ``G`` the geometric mean of the scores of ``marked``,
@@ -194,7 +195,7 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     behind = _ramp(float(terms.get("groove_sigma", np.nan)), g.min_groove_sigma, 2.0 * g.min_groove_sigma)
     lap_step = _ramp(step, g.min_step, 2.0 * g.min_step) * float(step <= g.max_step)
     step_far = float(terms.get("step_far_m", 0.0))
-    flush = _ramp(max(step, step_far), 0.5 * g.min_step, 0.25 * g.min_step)
+    flush = _ramp(max(step, step_far), 0.35 * g.min_step, 0.15 * g.min_step)
     scores["behind"] = behind
     keys = {"fillet": scores["side_angle"] * behind * scores["residual_px"],
             "lap": flat * lap_step * behind * scores["residual_px"],

@@ -46,6 +46,24 @@ def _balance(obj: np.ndarray, path: np.ndarray, normals: np.ndarray, device: str
     return min(pos, 1.0 - pos)
 
 
+def _robust_plane(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares plane (centroid, unit normal) of ``q (n, 3)``, refitted twice on the points
+    within 2.5 robust sigmas of it: a side's band may hold a few points of the other plate (seen
+    past an occluding edge), which would tilt a plain fit towards it and hide the step."""
+    keep = np.ones(len(q), dtype=bool)
+    c, n = q.mean(0), np.array([0.0, 0.0, 1.0])
+    for _ in range(3):
+        sub = q[keep]
+        if len(sub) < 3:
+            break
+        c = sub.mean(0)
+        _, vecs = np.linalg.eigh((sub - c).T @ (sub - c))
+        n = vecs[:, 0]
+        r = np.abs((q - c) @ n)
+        keep = r <= max(2.5 * 1.4826 * float(np.median(r)), 1e-4)
+    return c, n
+
+
 def _two_surfaces(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footprint: float,
                   device: str | None, band: tuple[float, float] = (2.0, 8.0)) -> tuple[float, float]:
     """The surfaces either side of the line: angle (deg) between their mean normals, and the
@@ -65,10 +83,8 @@ def _two_surfaces(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footpr
         return 0.0, 0.0
     na, nb = n[side].mean(0), n[~side].mean(0)
     cos = float(na @ nb / max(np.linalg.norm(na) * np.linalg.norm(nb), 1e-12))
-    pa = p[side]
-    c = pa.mean(0)
-    _, vecs = np.linalg.eigh((pa - c).T @ (pa - c))
-    step = float(np.abs(np.median((p[~side] - c) @ vecs[:, 0])))
+    c, nrm = _robust_plane(p[side])
+    step = float(np.abs(np.median((p[~side] - c) @ nrm)))
     return float(np.degrees(np.arccos(np.clip(abs(cos), -1.0, 1.0)))), step
 
 
@@ -122,10 +138,8 @@ def _side_planes(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footpri
     for sel in (side, ~side):
         if sel.sum() < 10:
             return None
-        q = p[sel]
-        c = q.mean(0)
-        _, vecs = np.linalg.eigh((q - c).T @ (q - c))
-        nv = vecs[:, 0] if vecs[:, 0] @ c < 0 else -vecs[:, 0]
+        c, nv = _robust_plane(p[sel])
+        nv = nv if nv @ c < 0 else -nv
         planes.append((c, nv))
     return planes
 
