@@ -12,6 +12,8 @@ keeps its device buffers between calls of similar size, and returns numpy.
 - :mod:`~weldseam.kernels.ransac`: ``fit_plane``, ``fit_sphere``, ``fit_cylinder``
 - :mod:`~weldseam.kernels.clustering`: ``EuclideanClusterExtraction`` / ``euclidean_clusters``
 - :mod:`~weldseam.kernels.organized_components`: ``OrganizedConnectedComponents`` / ``organized_components``
+- :mod:`~weldseam.kernels.local_fit`: ``LocalPlaneFit`` / ``local_plane_residual``
+- :mod:`~weldseam.kernels.line_filter`: ``LineFilter`` / ``line_means``
 
 Devices: ``"cpu"``, ``"cuda"``/``"cuda:N"`` or ``None`` (the first GPU if any).
 """
@@ -32,6 +34,9 @@ _EXPORTS = {
     "EDGELABEL_OCCLUDING": "edges", "EDGELABEL_RGB_CANNY": "edges", "EdgeParams": "edges", "EdgeResult": "edges",
     "OrganizedEdgeDetection": "edges", "detect_edges": "edges",
     "LabelProximity": "label_proximity",
+    "LineFilter": "line_filter", "LineFilterParams": "line_filter", "line_means": "line_filter",
+    "LocalFitParams": "local_fit", "LocalFitResult": "local_fit", "LocalPlaneFit": "local_fit",
+    "local_plane_residual": "local_fit",
     "NormalEstimation": "normals", "NormalParams": "normals", "NormalResult": "normals",
     "estimate_normals": "normals",
     "CentroidShift": "radius_search", "CentroidShiftParams": "radius_search",
@@ -60,6 +65,8 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
                                         EDGELABEL_OCCLUDING, EDGELABEL_RGB_CANNY, EdgeParams, EdgeResult,
                                         OrganizedEdgeDetection, detect_edges)
     from weldseam.kernels.label_proximity import LabelProximity
+    from weldseam.kernels.line_filter import LineFilter, LineFilterParams, line_means
+    from weldseam.kernels.local_fit import LocalFitParams, LocalFitResult, LocalPlaneFit, local_plane_residual
     from weldseam.kernels.normals import NormalEstimation, NormalParams, NormalResult, estimate_normals
     from weldseam.kernels.radius_search import (CentroidShift, CentroidShiftParams, CentroidShiftResult,
                                                 centroid_shift, nearest_neighbor, radius_count)
@@ -69,10 +76,11 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
 __all__ = [
     "CentroidShift", "CentroidShiftParams", "CentroidShiftResult", "ClusterParams", "ClusterResult",
     "EDGELABEL_HIGH_CURVATURE", "EDGELABEL_NAN_BOUNDARY", "EDGELABEL_OCCLUDED", "EDGELABEL_OCCLUDING",
-    "EDGELABEL_RGB_CANNY", "EdgeParams", "EdgeResult", "EuclideanClusterExtraction", "LabelProximity", "NormalEstimation",
+    "EDGELABEL_RGB_CANNY", "EdgeParams", "EdgeResult", "EuclideanClusterExtraction", "LabelProximity", "LineFilter",
+    "LineFilterParams", "LocalFitParams", "LocalFitResult", "LocalPlaneFit", "NormalEstimation",
     "NormalParams", "NormalResult", "OrganizedComponentParams", "OrganizedComponentResult",
     "OrganizedConnectedComponents", "OrganizedEdgeDetection", "RansacParams", "RansacResult", "VoxelGrid",
     "VoxelGridParams", "VoxelResult", "centroid_shift", "cuda_available", "detect_edges", "estimate_normals", "euclidean_clusters",
-    "fit_cylinder", "fit_plane", "fit_sphere", "nearest_neighbor", "organized_components", "radius_count",
+    "fit_cylinder", "fit_plane", "fit_sphere", "line_means", "local_plane_residual", "nearest_neighbor", "organized_components", "radius_count",
     "resolve_device", "voxel_downsample",
 ]

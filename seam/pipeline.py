@@ -19,7 +19,10 @@ stage              the paper's step                           module, on which p
                    centroid-shift classification
 ``path``           (ours) the weld path through both rims     ``_path``
 ``torch``          (ours) torch directions                    ``_path``
+``groove``         (ours) one object, no gap: pixels behind   ``_groove``, the workpiece object
+                   their local plane, as lines of marks
 ``contact``        (ours) one object, no gap: contact line    ``_contact``, crop
+                   (crease, step or groove evidence)
 ``confidence``     (ours) how sure, from the evidence; a      ``_confidence``, the seam found
                    seam below ``confidence.min_confidence``
                    is ``no_seam`` with the reason
