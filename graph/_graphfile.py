@@ -41,7 +41,7 @@ def endpoint_problem(endpoint: str) -> str | None:
             return f"bad zenoh endpoint {endpoint!r}: port {m.group(3)} is not 0..65535"
     return None
 
-_GRAPH_KEYS = {"name", "prefix", "stats_period_s", "report", "heartbeat_s", "hang_periods"}
+_GRAPH_KEYS = {"name", "prefix", "stats_period_s", "report", "heartbeat_s", "hang_periods", "stale_periods"}
 _REPORT_KEYS = {"end_to_end", "seams", "commands", "tracking"}
 _ZENOH_KEYS = {"mode", "connect", "listen", "shm", "shm_pool_mb", "multicast_scouting", "lease_ms",
                "config", "user", "password", "password_file", "dictionary_file", "root_ca", "cert", "key",
@@ -103,6 +103,9 @@ class GraphSpec:
     nodes: dict[str, NodeSpec]
     heartbeat_s: float = 0.1
     hang_periods: int = 10
+    #: a node downstream takes an upstream node whose heartbeat it has not heard for this many
+    #: periods as down (the robot holds), long before the supervisor's hang_periods kill it
+    stale_periods: int = 5
 
     def zenoh_for(self, host: str | None) -> ZenohSettings:
         return self.hosts.get(host, self.zenoh) if host else self.zenoh
@@ -339,6 +342,11 @@ def parse_graph(doc: dict[str, Any], ctx: _Ctx) -> GraphSpec:
     hang_periods = graph.get("hang_periods", 10)
     if not isinstance(hang_periods, int) or isinstance(hang_periods, bool) or not 2 <= hang_periods <= 1000:
         raise ctx.error(("graph", "hang_periods"), "hang_periods must be an integer 2..1000")
+    stale_periods = graph.get("stale_periods", 5)
+    if not isinstance(stale_periods, int) or isinstance(stale_periods, bool) or not 2 <= stale_periods <= 1000:
+        raise ctx.error(("graph", "stale_periods"), "stale_periods must be an integer 2..1000")
+    if stale_periods > hang_periods:
+        raise ctx.error(("graph", "stale_periods"), "stale_periods must not exceed hang_periods")
 
     zenoh_settings = _zenoh(ctx, doc.get("zenoh", {}), ("zenoh",), ZenohSettings())
     hosts_doc = doc.get("hosts", {})
@@ -519,7 +527,7 @@ def parse_graph(doc: dict[str, Any], ctx: _Ctx) -> GraphSpec:
         if key != "tracking" and rport not in nodes[rnode].outputs:
             raise ctx.error(at, f"report {key}: node {rnode!r} has no output {rport!r}")
     return GraphSpec(ctx.path, name, prefix, float(period), dict(report), zenoh_settings, hosts, nodes,
-                     float(heartbeat_s), int(hang_periods))
+                     float(heartbeat_s), int(hang_periods), int(stale_periods))
 
 
 def _check_acyclic(ctx: _Ctx, nodes: dict[str, NodeSpec], raw: list) -> None:

@@ -68,6 +68,7 @@ class NodeGroup:
         self._heartbeat_thread = threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True)
         self._heartbeat_pubs: dict[str, object] = {}
         self._down: dict[str, str] = {}          # upstream node reported down -> why
+        self._last_beat: dict[str, float] = {}   # upstream node -> monotonic s of its last heartbeat here
         self._watched: set[str] = set()
         self._health_subs: list = []
 
@@ -86,7 +87,7 @@ class NodeGroup:
         if self.heartbeats:
             upstream = self.graph.upstream(spec.name)
             self._watch_health(upstream)
-            io._upstream_down = lambda: {n: why for n, why in list(self._down.items()) if n in upstream}
+            io._upstream_down = lambda: self._upstream_down(upstream)
         thread = NodeThread(node, io, on_exit=on_exit)
         with self._lock:
             old = self.threads.get(spec.name)
@@ -140,6 +141,23 @@ class NodeGroup:
                 except OSError:
                     self.heartbeat_fd = None   # the supervisor is gone; PDEATHSIG ends us
 
+    def _upstream_down(self, upstream: set[str]) -> dict[str, str]:
+        """Upstream nodes reported down by the supervisor, or whose heartbeat went quiet.
+
+        A quiet heartbeat is the fast signal: a SIGSTOPped or wedged process, or one cut
+        off, is seen after ``stale_periods`` x ``heartbeat_s`` here, where the supervisor
+        waits ``hang_periods`` before it kills the process. Only a node heard from at least
+        once counts (one still starting up is not down), and the report clears with its
+        next heartbeat.
+        """
+        down = {n: why for n, why in list(self._down.items()) if n in upstream}
+        limit = self.graph.heartbeat_s * self.graph.stale_periods
+        now = time.monotonic()
+        for n, beat in list(self._last_beat.items()):
+            if n in upstream and n not in down and now - beat > limit:
+                down[n] = f"no heartbeat for {now - beat:.3f} s (limit {limit:.3f} s)"
+        return down
+
     def _watch_health(self, nodes: set[str]) -> None:
         """Follow the supervisor's reports on ``nodes``: down on a report, up on their next heartbeat."""
         new = set(nodes) - self._watched
@@ -159,6 +177,7 @@ class NodeGroup:
 
         def on_heartbeat(sample) -> None:
             name = str(sample.key_expr).rsplit("/", 1)[-1]
+            self._last_beat[name] = time.monotonic()
             self._down.pop(name, None)
 
         subs = [session.declare_subscriber(f"{self.graph.health_key}/{n}", on_health) for n in new]

@@ -73,6 +73,12 @@ class RunStats:
         self.nodes = {n: _NodeStats(n) for n in node_names}
         self.report = dict(report or {})
         self.started = time.monotonic()
+        # samples since the last take_window (the timeline's points)
+        self._win_nodes: dict[str, list[float]] = {n: [] for n in node_names}
+        self._win_e2e: list[float] = []
+        self._win_restarts = 0
+        e2e = self.report.get("end_to_end") or ""
+        self._e2e_node, _, self._e2e_port = e2e.partition("/")
 
     def ingest(self, snap: dict) -> None:
         name = snap.get("node")
@@ -92,6 +98,9 @@ class RunStats:
                 [v for i in ins.values() for v in i.get("age_ms", [])]
             st.latency.extend(lat)
             st.window.extend((now, v) for v in lat)
+            self._win_nodes[name].extend(lat)
+            if name == self._e2e_node and self._e2e_port in outs:
+                self._win_e2e.extend(outs[self._e2e_port].get("age_ms", []))
             st.series.append((now, st.events()))
             st.extra.update(snap.get("extra", {}))
 
@@ -100,6 +109,16 @@ class RunStats:
             for n in names:
                 if n in self.nodes:
                     self.nodes[n].restarts += 1
+                    self._win_restarts += 1
+
+    def take_window(self) -> dict[str, Any]:
+        """Latency samples per node and end to end, and restarts, since the previous call."""
+        with self._lock:
+            out = {"nodes": self._win_nodes, "end_to_end": self._win_e2e, "restarts": self._win_restarts}
+            self._win_nodes = {n: [] for n in self.nodes}
+            self._win_e2e = []
+            self._win_restarts = 0
+        return out
 
     def _rate(self, st: _NodeStats, since: float | None = None) -> float | None:
         series = [p for p in st.series if since is None or p[0] >= since]

@@ -87,8 +87,12 @@ class _Unit:
 class Supervisor:
     def __init__(self, graph: GraphSpec, *, host: str | None = None, inproc: bool = False,
                  duration_s: float | None = None, out: TextIO | None = None,
-                 log: Callable[[str], None] | None = None, quiet: bool = False):
+                 log: Callable[[str], None] | None = None, quiet: bool = False, timeline_s: float | None = 10.0):
+        """``timeline_s``: period of the summary's timeline (resident memory, latency) and drift."""
+        from weldseam.graph._timeline import Timeline
+
         self.graph = graph
+        self.timeline = Timeline(timeline_s) if timeline_s else None
         self.host = host
         self.inproc = inproc
         self.duration_s = duration_s
@@ -149,6 +153,8 @@ class Supervisor:
                 self._tend_barrier(units, now, t0)
                 if self.fatal:
                     break
+                if self.timeline is not None and self.timeline.due(now - t0):
+                    self._sample(units, now - t0)
                 if all(u.finished for u in units):
                     self.log("every node finished")
                     break
@@ -162,9 +168,25 @@ class Supervisor:
             self._close_session()
         duration = time.monotonic() - t0
         summary = self.stats.summary(round(duration, 3))
+        if self.timeline is not None:
+            from weldseam.graph._timeline import lost_reliable
+
+            summary["lost_reliable"] = lost_reliable(summary["nodes"], self.graph)
+            summary["timeline_period_s"] = self.timeline.period_s
+            summary["drift"] = self.timeline.drift(duration)
+            summary["timeline"] = self.timeline.points
         if self.fatal:
             summary["fatal"] = self.fatal
         return summary
+
+    def _sample(self, units: list[_Unit], t_s: float) -> None:
+        from weldseam.graph._timeline import rss_mb
+
+        rss = {"supervisor": rss_mb(os.getpid())}
+        for u in units:
+            if u.proc is not None and u.proc.poll() is None:
+                rss[u.name] = rss_mb(u.proc.pid)
+        self.timeline.sample(t_s, rss, self.stats.take_window())
 
     # -- sessions ----------------------------------------------------------------------
     def _open_session(self) -> None:

@@ -16,6 +16,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("graph", nargs="?", help=f"graph file (TOML); default: the bundled cell {DEFAULT_GRAPH.name}")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     p.add_argument("--json", metavar="OUT", help="write the run summary as JSON (CONTRACTS.md section 6)")
+    p.add_argument("--timeline", type=float, default=10.0, metavar="S",
+                   help="the summary's timeline: resident memory and latency every S seconds, and their drift "
+                        "between the first and the last 5 minutes (default 10)")
     p.add_argument("--inproc", action="store_true", help="run all nodes as threads of this one process")
     p.add_argument("--host", metavar="NAME", help="run only the nodes placed on this host (multi-host cells)")
     p.add_argument("--quiet", action="store_true", help="no periodic table (the summary is still printed)")
@@ -54,7 +57,10 @@ def run_graph_cmd(args: argparse.Namespace) -> int:
         out_dir = Path(args.json).resolve().parent
         if not out_dir.is_dir():
             raise InputError("output folder does not exist", out_dir)
-    sup = Supervisor(graph, host=args.host, inproc=args.inproc, duration_s=args.duration, quiet=args.quiet)
+    if not args.timeline > 0:
+        raise UsageError("--timeline must be a positive number of seconds")
+    sup = Supervisor(graph, host=args.host, inproc=args.inproc, duration_s=args.duration, quiet=args.quiet,
+                     timeline_s=args.timeline)
     viewer = None
     if args.foxglove is not None:  # weldseam.recording.live: taps the supervisor's session, every key of the graph
         from weldseam.recording.live import GraphViewer
@@ -73,6 +79,19 @@ def run_graph_cmd(args: argparse.Namespace) -> int:
     print(sup.stats.table())
     if summary.get("end_to_end_ms_p50") is not None:
         print(f"end to end: p50 {summary['end_to_end_ms_p50']:.2f} ms, p99 {summary['end_to_end_ms_p99']:.2f} ms")
+    drift = summary.get("drift", {})
+    if "first" in drift:
+        f, la = drift["first"], drift["last"]
+
+        def fmt(v, unit=""):
+            return "-" if v is None else f"{v:.1f}{unit}"
+
+        print(f"drift ({drift['window_s']:.0f} s windows from {f['from_s']:.0f} s and {la['from_s']:.0f} s): "
+              f"resident memory {fmt(f['rss_mb_median'])} -> {fmt(la['rss_mb_median'])} MB "
+              f"({fmt(drift['rss_drift_pct'], ' %')}), end-to-end p99 {fmt(f['end_to_end_ms_p99'])} -> "
+              f"{fmt(la['end_to_end_ms_p99'])} ms ({fmt(drift['end_to_end_p99_drift_pct'], ' %')})")
+    if "lost_reliable" in summary:
+        print(f"lost reliable messages: {summary['lost_reliable']['total']}")
     if args.json:
         from weldseam.fileio import write_json_atomic
 

@@ -162,7 +162,8 @@ class RobotNode(Node):
             "velocity": np.asarray(s["velocity"], dtype=np.float64),
         }
         meta = {k: s[k] for k in ("phase", "fault", "progress", "seq_done", "moving", "retargets", "traces_done",
-                                  "seams_used", "seams_refused", "controller_fault", "holds", "held_at_ns")}
+                                  "seams_used", "seams_refused", "controller_fault", "holds", "held_at_ns",
+                                  "seam_timeout")}
         meta["progress"] = float(meta["progress"])
         meta["low_confidence"] = self.low_confidence
         meta["refusal"] = self.refusal

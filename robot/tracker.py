@@ -68,7 +68,7 @@ _RANGES = {
     "speed": (1e-4, 0.5), "rapid_speed": (1e-4, 0.5), "approach_speed": (1e-4, 0.5), "max_speed": (1e-4, 0.5),
     "max_accel": (0.01, 20.0), "approach": (0.0, 0.3), "retreat": (0.0, 0.3), "segment": (1e-4, 0.05),
     "horizon": (0.01, 10.0), "velocity_window": (2, 100), "smooth": (0.0, 0.1),
-    "seam_timeout": (0.01, 30.0), "controller_timeout": (0.01, 30.0),
+    "seam_timeout": (0.01, 30.0), "seam_periods": (1.5, 100.0), "controller_timeout": (0.01, 30.0),
 }
 
 
@@ -85,12 +85,16 @@ class TrackerParams:
     predict: compensate the workpiece motion between capture and arrival [True].
     velocity_window: seams used for the velocity estimate [6].
     smooth: moving-average window along the path before resampling, m [0.004] (0: off).
-    seam_timeout: tracking watchdog, s [0.5]; controller_timeout: s [0.5].
+    seam_timeout: tracking watchdog, s [0.3]: the newest seam may be this old at most;
+    seam_periods: ... or this many times the measured seam period (the median interval of
+    the last 16 seams), whichever is shorter [3.0]; controller_timeout: s [0.5].
     workspace_lo / workspace_hi: the allowed box for every target, m.
     max_speed: fastest tip speed of any move, m/s [0.25]; max_accel: m/s^2 [2.0].
     tool_dir: torch axis when the seam carries none [(0, 0, -1)].
     home: tip position of the home pose [None: the controller's start pose].
     auto_start: trace the first valid seam without a "start" command [True].
+    repeat: once a trace is done, trace the next valid seam again without a "start" command
+    (endurance runs, demos) [False].
     """
 
     speed: float = 0.010
@@ -104,7 +108,8 @@ class TrackerParams:
     predict: bool = True
     velocity_window: int = 6
     smooth: float = 0.004
-    seam_timeout: float = 0.5
+    seam_timeout: float = 0.3
+    seam_periods: float = 3.0
     controller_timeout: float = 0.5
     workspace_lo: tuple[float, float, float] = DEFAULT_WORKSPACE.lo
     workspace_hi: tuple[float, float, float] = DEFAULT_WORKSPACE.hi
@@ -113,6 +118,7 @@ class TrackerParams:
     tool_dir: tuple[float, float, float] = (0.0, 0.0, -1.0)
     home: tuple[float, float, float] | None = None
     auto_start: bool = True
+    repeat: bool = False
 
     def __post_init__(self):
         if self.mode not in ("trace", "track"):
@@ -264,6 +270,7 @@ class SeamTracker:
         self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=max(2, params.velocity_window))
         self._velocity = np.zeros(3)
         self._last_seam_s = -math.inf
+        self._seam_arrivals: deque[float] = deque(maxlen=17)
         self._last_ctrl_ok = self.clock()
         self._sent: list[_Planned] = []          # sent moves of the current trace, in seq order
         self._sent_seqs: list[int] = []
@@ -309,6 +316,7 @@ class SeamTracker:
         self._update_velocity(seam)
         self._seam = seam
         self._last_seam_s = now
+        self._seam_arrivals.append(now)
         self.seams_used += 1
         ready = self.p.mode == "trace" or not self.p.predict or len(self._history) >= 3
         if self.phase == "held":
@@ -354,6 +362,15 @@ class SeamTracker:
             self._go_home()
         else:
             self._note(f"unknown command {command!r} (use stop, resume, home, start)")
+
+    def seam_timeout(self) -> float:
+        """How old the newest seam may get while tracking: ``seam_timeout``, or ``seam_periods``
+        times the median interval of the last seams once there are 4 intervals, if shorter."""
+        t = self._seam_arrivals
+        if len(t) < 5:
+            return self.p.seam_timeout
+        period = float(np.median(np.diff(np.asarray(t))))
+        return min(self.p.seam_timeout, self.p.seam_periods * period)
 
     # ------------------------------------------------------------ planning
     def _update_velocity(self, seam: _Seam) -> None:
@@ -543,8 +560,9 @@ class SeamTracker:
             return
         if self.phase in ("approach", "descend", "trace", "retreat"):
             if (self.p.mode == "track" and self.phase in ("approach", "descend", "trace")
-                    and now - self._last_seam_s > self.p.seam_timeout):
-                self._hold(f"no fresh seam for {now - self._last_seam_s:.2f} s (timeout {self.p.seam_timeout} s)")
+                    and now - self._last_seam_s > self.seam_timeout()):
+                self._hold(f"no fresh seam for {now - self._last_seam_s:.3f} s "
+                           f"(timeout {self.seam_timeout():.3f} s)")
                 return
             self._feed(now, st)
         elif self.phase == "homing" and st.seq_done >= (self._sent_seqs[-1] if self._sent_seqs else 0):
@@ -589,7 +607,7 @@ class SeamTracker:
         if not self._pending and self._sent_seqs and st.seq_done >= self._sent_seqs[-1]:
             self.phase = "idle"
             self.traces_done += 1
-            self._armed = False           # one trace per start (a static seam keeps arriving)
+            self._armed = self.p.repeat   # one trace per start (a static seam keeps arriving)
 
     def _go_home(self) -> None:
         if self._home is None:
@@ -702,6 +720,6 @@ class SeamTracker:
             "velocity": self._velocity.copy(), "seams_used": self.seams_used, "seams_refused": self.seams_refused,
             "retargets": self.retargets, "traces_done": self.traces_done,
             "seq_done": 0 if st is None else st.seq_done, "moving": False if st is None else st.moving,
-            "holds": self.holds, "held_at_ns": int(self.held_at * 1e9),
+            "holds": self.holds, "held_at_ns": int(self.held_at * 1e9), "seam_timeout": self.seam_timeout(),
             "controller_fault": None if st is None else st.fault,
         }
