@@ -44,7 +44,11 @@ def build_parser(prog: str = "weldseam bench safety") -> argparse.ArgumentParser
     p.add_argument("--json", metavar="OUT", help="write the figures as one JSON object to OUT")
     p.add_argument("--graph", metavar="GRAPH.toml", help="cell to inject faults into (default: the bundled cell)")
     p.add_argument("--node", default="seam", help="node whose process is killed / hung (default seam)")
-    p.add_argument("--injections", type=int, default=20, metavar="N", help="faults injected (default 20)")
+    p.add_argument("--injections", type=int, default=40, metavar="N",
+                   help="faults injected, kill -9 and SIGSTOP alternately (default 40: 20 of each)")
+    p.add_argument("--clean", type=float, default=120.0, metavar="S",
+                   help="first trace S seconds without faults: seam intervals, heartbeat gaps, false holds "
+                        "(default 120; 0 skips)")
     p.add_argument("--modbus-sequences", type=int, default=10_000, metavar="N",
                    help="random register-write sequences (default 10000; 0 skips)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random sequences and injection times")
@@ -101,6 +105,8 @@ class _CellProbe:
 
         self.lock = threading.Lock()
         self.seam_arrivals: list[int] = []
+        self.beats: dict[str, list[int]] = {}
+        self.hold_events: list[tuple[int, str]] = []
         self.state: dict[str, Any] = {}
         spec = graph.nodes[robot]
         seam_key = spec.inputs["seam_robot"].key
@@ -117,10 +123,18 @@ class _CellProbe:
             except Exception:
                 return
             with self.lock:
+                if int(msg.meta.get("holds", 0)) > int(self.state.get("holds", 0)):
+                    self.hold_events.append((time.time_ns(), str(msg.meta.get("fault"))))
                 self.state = dict(msg.meta)
 
+        def on_beat(sample):
+            name = str(sample.key_expr).rsplit("/", 1)[-1]
+            with self.lock:
+                self.beats.setdefault(name, []).append(time.time_ns())
+
         self.session = session
-        self.subs = [session.declare_subscriber(seam_key, on_seam), session.declare_subscriber(state_key, on_state)]
+        self.subs = [session.declare_subscriber(seam_key, on_seam), session.declare_subscriber(state_key, on_state),
+                     session.declare_subscriber(f"{graph.heartbeat_key}/*", on_beat)]
 
     def meta(self) -> dict[str, Any]:
         with self.lock:
@@ -156,7 +170,77 @@ def _wait(pred, timeout: float, step: float = 0.02):
     return None
 
 
-def bench_stop(graph_path: str | None, node: str, injections: int, seed: int, progress=None) -> dict[str, Any]:
+_TIMEOUTS_S = (0.10, 0.15, 0.20, 0.25, 0.30, 0.40, 0.50)
+_STALE_MS = (40, 60, 80, 100, 150, 200)
+
+
+def _clean_phase(probe, graph, seconds: float, progress=None) -> dict[str, Any]:
+    """Trace for ``seconds`` without faults: how often each seam timeout or heartbeat limit would
+    fire on the intervals measured here (false holds), and the holds the robot really made."""
+    def keep_tracing():
+        m = probe.meta()
+        if m.get("phase") == "idle" and m.get("traces_done", 0) >= 1:
+            probe.command("start")
+            time.sleep(0.3)
+        return m
+
+    _wait(lambda: keep_tracing().get("phase") == "trace", 180)
+    t0 = time.time_ns()
+    holds0 = probe.meta().get("holds", 0)
+    tracking_s = 0.0
+    last = time.monotonic()
+    while (time.time_ns() - t0) / 1e9 < seconds:
+        m = keep_tracing()
+        now = time.monotonic()
+        if m.get("phase") in ("approach", "descend", "trace", "held"):
+            tracking_s += now - last
+        last = now
+        time.sleep(0.05)
+    t1 = time.time_ns()
+    with probe.lock:
+        seams = [t for t in probe.seam_arrivals if t0 <= t <= t1]
+        beats = {n: [t for t in v if t0 <= t <= t1] for n, v in probe.beats.items()}
+        holds = [(t, why) for t, why in probe.hold_events if t0 <= t <= t1]
+    minutes = (t1 - t0) / 60e9
+    iv = np.diff(np.asarray(seams, dtype=np.float64)) / 1e6 if len(seams) > 1 else np.zeros(0)
+    upstream = sorted(graph.upstream("robot"))
+    gaps = {n: np.diff(np.asarray(beats.get(n, []), dtype=np.float64)) / 1e6 for n in upstream}
+
+    def pcts(a):
+        return {f"p{q}": (float(np.percentile(a, q)) if len(a) else None) for q in (50, 90, 99)} | \
+            {"max": float(a.max()) if len(a) else None, "n": int(len(a))}
+
+    out = {
+        "seconds": round((t1 - t0) / 1e9, 1), "tracking_s": round(tracking_s, 1),
+        "seam_interval_ms": pcts(iv),
+        "heartbeat_gap_ms": {n: pcts(g) for n, g in gaps.items()},
+        # each seam interval longer than T would have been one hold (a timeout fires once per gap)
+        "seam_timeout_false_holds_per_min": {f"{t:.2f}": round(float(np.sum(iv > t * 1e3)) / minutes, 2)
+                                             for t in _TIMEOUTS_S},
+        # each heartbeat gap longer than L on any node feeding the robot: one hold
+        "stale_false_holds_per_min": {str(ms): round(sum(float(np.sum(g > ms)) for g in gaps.values()) / minutes, 2)
+                                      for ms in _STALE_MS},
+        "robot_holds": int(probe.meta().get("holds", 0)) - int(holds0),
+        "robot_holds_per_min": round((int(probe.meta().get("holds", 0)) - int(holds0)) / minutes, 2),
+        "robot_hold_reasons": _reasons(holds),
+    }
+    if progress:
+        progress(f"clean phase: {out['robot_holds']} holds in {out['seconds']} s, seam interval "
+                 f"p50 {out['seam_interval_ms']['p50']} ms p99 {out['seam_interval_ms']['p99']} ms")
+    return out
+
+
+def _reasons(holds: list[tuple[int, str]]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for _, why in holds:
+        key = "no heartbeat" if "no heartbeat" in why else "died / hung (supervisor)" if "reported down" in why \
+            else "seam_timeout" if "no fresh seam" in why else why
+        out[key] = out.get(key, 0) + 1
+    return out
+
+
+def bench_stop(graph_path: str | None, node: str, injections: int, seed: int, progress=None,
+               clean_s: float = 0.0) -> dict[str, Any]:
     from weldseam.graph._graphfile import load_graph
     from weldseam.graph._supervisor import Supervisor
 
@@ -187,6 +271,7 @@ def bench_stop(graph_path: str | None, node: str, injections: int, seed: int, pr
         if not _wait(lambda: sup.session is not None, 30):
             raise RuntimeError("the supervisor did not start")
         probe = _CellProbe(sup.session, graph)
+        clean = _clean_phase(probe, graph, clean_s, progress) if clean_s > 0 else None
         for i in range(injections):
             how = "kill -9" if i % 2 == 0 else "SIGSTOP"
 
@@ -224,10 +309,11 @@ def bench_stop(graph_path: str | None, node: str, injections: int, seed: int, pr
             else:
                 held = int(m["held_at_ns"])
                 last = probe.last_seam_before(held)
+                fault = str(m.get("fault"))
                 row.update({"from_last_seam_ms": None if last is None else (held - last) / 1e6,
                             "from_injection_ms": (held - t_inject) / 1e6,
-                            "cause": "reported down" if "reported down" in str(m.get("fault")) else "seam_timeout",
-                            "fault": m.get("fault")})
+                            "cause": _reasons([(0, fault)]).popitem()[0], "fault": fault,
+                            "seam_timeout_s": m.get("seam_timeout")})
             rows.append(row)
             if progress:
                 progress(f"injection {i + 1}/{injections} ({how}): {row}")
@@ -248,9 +334,11 @@ def bench_stop(graph_path: str | None, node: str, injections: int, seed: int, pr
                 "from_injection_ms_p50": _pct(inj, 50), "from_injection_ms_p99": _pct(inj, 99),
                 "causes": {c: sum(r["cause"] == c for r in sel) for c in sorted({r["cause"] for r in sel})}}
 
-    seam_timeout = graph.nodes["robot"].params.get("seam_timeout") if "robot" in graph.nodes else None
-    return {"graph": graph_path, "node": node, "seam_timeout_s": seam_timeout,
+    params = graph.nodes["robot"].params if "robot" in graph.nodes else {}
+    return {"graph": graph_path, "node": node, "seam_timeout_s": params.get("seam_timeout"),
+            "seam_periods": params.get("seam_periods", 3.0),
             "heartbeat_s": graph.heartbeat_s, "hang_periods": graph.hang_periods,
+            "stale_periods": graph.stale_periods, "clean": clean,
             "injections": len(rows), "failed": len(rows) - len(ok), "all": figures(ok),
             "kill_9": figures([r for r in ok if r["injection"] == "kill -9"]),
             "sigstop": figures([r for r in ok if r["injection"] == "SIGSTOP"]), "rows": rows}
@@ -260,8 +348,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(list(argv or []))
     from weldseam.errors import UsageError
 
-    if args.injections < 0 or args.modbus_sequences < 0:
-        raise UsageError("--injections and --modbus-sequences must be >= 0")
+    if args.injections < 0 or args.modbus_sequences < 0 or not args.clean >= 0:
+        raise UsageError("--injections, --clean and --modbus-sequences must be >= 0")
     if args.json:
         from weldseam.fileio import check_output_path
 
@@ -275,7 +363,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.modbus_sequences:
         result["modbus"] = bench_modbus(args.modbus_sequences, args.seed, progress)
     if args.injections:
-        result["stop"] = bench_stop(args.graph, args.node, args.injections, args.seed, progress)
+        result["stop"] = bench_stop(args.graph, args.node, args.injections, args.seed, progress, args.clean)
     summary = {k: v for k, v in result.get("stop", {}).items() if k != "rows"}
     sys.stdout.write(json.dumps({**result, **({"stop": summary} if summary else {})}, indent=2) + "\n")
     if args.json:

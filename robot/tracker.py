@@ -287,6 +287,7 @@ class SeamTracker:
         self._held_phase: str | None = None      # the phase a hold interrupted
         self._held_s: float | None = None        # arc length done when it stopped
         self._held_after_ns = 0                  # only a seam captured after this ends the hold
+        self._resume_pending = False             # a fresh seam came while the arm was still decelerating
 
     # ------------------------------------------------------------ inputs
     def on_seam(self, path, torch_dir=None, stamp_ns: int = 0, frame_id: str = ROBOT_FRAME,
@@ -320,7 +321,11 @@ class SeamTracker:
         self.seams_used += 1
         ready = self.p.mode == "trace" or not self.p.predict or len(self._history) >= 3
         if self.phase == "held":
-            self._resume_from_hold(now)
+            # resume from rest only: a fresh seam while the arm still decelerates waits for tick()
+            self._resume_pending = True
+            st = self._state
+            if st is None or not st.moving:
+                self._resume_from_hold(now)
         elif self.phase == "idle" and self._armed and self.fault is None and ready:
             self._start_trace(now)
         elif self.phase in ("descend", "trace") and self.p.mode == "track":
@@ -565,6 +570,8 @@ class SeamTracker:
                            f"(timeout {self.seam_timeout():.3f} s)")
                 return
             self._feed(now, st)
+        elif self.phase == "held" and self._resume_pending and not st.moving:
+            self._resume_from_hold(now)
         elif self.phase == "homing" and st.seq_done >= (self._sent_seqs[-1] if self._sent_seqs else 0):
             self.phase = "idle"
 
@@ -653,6 +660,7 @@ class SeamTracker:
         self._held_phase = self.phase
         self._held_s = max(done) if done else None
         self._held_after_ns = self._seam.stamp_ns if self._seam is not None else 0
+        self._resume_pending = False
         self._halt(reason)
         self._armed = True
         self.phase = "held"
@@ -660,6 +668,7 @@ class SeamTracker:
         self.held_at = self.clock()
 
     def _resume_from_hold(self, now: float) -> None:
+        self._resume_pending = False
         try:
             self.ctrl.reset()
             st = self._state = self.ctrl.state()
@@ -671,6 +680,12 @@ class SeamTracker:
         if self._held_phase == "approach" or st.fault:
             self._start_trace(now)               # nothing of the seam done yet: plan it all again
             return
+        if self._held_s is not None:
+            # the arm decelerated past the last move it finished: continue from where the torch is
+            # along the new seam, or the first move would run backwards (a reversal the limits refuse)
+            seam = self._seam
+            nearest = int(np.argmin(np.linalg.norm(seam.points - np.asarray(st.position), axis=1)))
+            self._held_s = min(max(self._held_s, float(seam.s[nearest])), seam.length)
         plan = self._trace_plan(self._held_s, now, st.position)
         try:
             self._check(plan, st.position)

@@ -144,6 +144,33 @@ def test_watchdog_holds_tracking_when_the_seam_stream_stops_until_a_fresh_seam()
     assert np.percentile(cell.errors, 90) < 0.002     # the torch followed the moved seam after the hold
 
 
+def test_a_fresh_seam_during_the_holds_deceleration_resumes_from_rest_and_forward():
+    cell = Cell(mode="track", seam_timeout=0.3)
+    assert cell.run(until=lambda c: c.tracker.phase == "trace" and c.tracker.progress() > 0.3)
+    tr = cell.tracker
+    tr.on_source_lost("node 'seam' reported down: test")
+    assert tr.phase == "held"
+    tr.tick()
+    assert cell.ctrl.state().moving                   # still decelerating from 20 mm/s
+    # a seam captured after the hold arrives at once (a false alarm): no new moves before rest
+    now = cell.clock()
+    assert tr.on_seam(cell.true_seam(now), None, int(now * 1e9), "robot_base", {"status": "ok"})
+    assert tr.phase == "held"
+    while cell.ctrl.state().moving:
+        tr.tick()
+        assert tr.phase == "held"
+        cell.ctrl.advance(0.004)
+    at_rest = cell.ctrl.position()
+    tr.tick()
+    assert tr.phase == "trace" and tr.fault is None
+    # the first move goes on along the seam from where the torch stopped, never back along it
+    first = tr._pending[0].target.position if tr._pending else tr._sent[0].target.position
+    assert first[0] >= at_rest[0] - 1e-4
+    cell.queue.clear()
+    assert cell.run(seconds=30.0, until=lambda c: c.tracker.traces_done >= 1)
+    assert tr.fault is None and tr.holds == 1
+
+
 def test_targets_outside_the_workspace_are_refused_before_moving():
     cell = Cell(mode="trace", workspace_hi=(0.45, 0.45, 0.5))      # the seam runs to x = 0.46
     start = cell.ctrl.position()
