@@ -92,7 +92,8 @@ class Supervisor:
         from weldseam.graph._timeline import Timeline
 
         self.graph = graph
-        self.timeline = Timeline(timeline_s) if timeline_s else None
+        self.timeline = Timeline(timeline_s, duration_s, end_to_end=bool(graph.report.get("end_to_end"))) \
+            if timeline_s else None
         self.host = host
         self.inproc = inproc
         self.duration_s = duration_s

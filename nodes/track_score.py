@@ -38,6 +38,7 @@ Parameters: ``robot_base_to_world`` (None: the simulated cell's,
 
 from __future__ import annotations
 
+import array
 import math
 from typing import Any
 
@@ -97,7 +98,7 @@ class TrackScore(Node):
         self._to_wp: list[np.ndarray] = []
         self._n: int | None = None
         self._pending: list[tuple[int, np.ndarray]] = []    # trace samples waiting for truth after them
-        self._dist: list[float] = []
+        self._dist = array.array("d")     # every tip distance, m: 8 bytes a sample for hours of running
         self._covered: np.ndarray | None = None
         self._seen: np.ndarray | None = None
         self._tips_t: list[int] = []
@@ -164,7 +165,7 @@ class TrackScore(Node):
         self._lines.append(pts)
         self._visible.append(vis)
         self._to_wp.append(to_wp)
-        if self._tracing() and len(self._rec_t) < _RECORD_MAX_FRAMES and \
+        if self.record and self._tracing() and len(self._rec_t) < _RECORD_MAX_FRAMES and \
                 (not self._rec_t or msg.stamp - self._rec_t[-1] >= _RECORD_TRUTH_PERIOD_NS):
             self._rec_t.append(int(msg.stamp))
             self._rec_lines.append(pts)
@@ -234,7 +235,7 @@ class TrackScore(Node):
                 self._seen = vis.copy()    # what the camera saw when the trace started
             self._dist.append(_distance(p, line))
             self._covered |= np.linalg.norm(line - p, axis=1) <= self.tolerance
-            if len(self._tips_t) < _RECORD_MAX_SAMPLES:
+            if self.record and len(self._tips_t) < _RECORD_MAX_SAMPLES:    # only a recording needs them
                 self._tips_t.append(stamp)
                 self._tips_p.append(p)
             done += 1
