@@ -86,8 +86,8 @@ class TrackerParams:
     velocity_window: seams used for the velocity estimate [6].
     smooth: moving-average window along the path before resampling, m [0.004] (0: off).
     seam_timeout: tracking watchdog, s [0.3]: the newest seam may be this old at most;
-    seam_periods: ... or this many times the measured seam period (the median interval of
-    the last 16 seams), whichever is shorter [3.0]; controller_timeout: s [0.5].
+    seam_periods: ... or this many times the measured seam period (the median interval between
+    the capture stamps of the last 16 seams), whichever is shorter [3.0]; controller_timeout: s [0.5].
     workspace_lo / workspace_hi: the allowed box for every target, m.
     max_speed: fastest tip speed of any move, m/s [0.25]; max_accel: m/s^2 [2.0].
     tool_dir: torch axis when the seam carries none [(0, 0, -1)].
@@ -270,7 +270,7 @@ class SeamTracker:
         self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=max(2, params.velocity_window))
         self._velocity = np.zeros(3)
         self._last_seam_s = -math.inf
-        self._seam_arrivals: deque[float] = deque(maxlen=17)
+        self._seam_stamps: deque[float] = deque(maxlen=17)
         self._last_ctrl_ok = self.clock()
         self._sent: list[_Planned] = []          # sent moves of the current trace, in seq order
         self._sent_seqs: list[int] = []
@@ -317,7 +317,10 @@ class SeamTracker:
         self._update_velocity(seam)
         self._seam = seam
         self._last_seam_s = now
-        self._seam_arrivals.append(now)
+        # the seam period from capture stamps, not arrival times: a loaded host delivers seams in
+        # bursts, and the median of burst intervals would make the timeout far too tight
+        if not self._seam_stamps or seam.stamp_s > self._seam_stamps[-1]:
+            self._seam_stamps.append(seam.stamp_s)
         self.seams_used += 1
         ready = self.p.mode == "trace" or not self.p.predict or len(self._history) >= 3
         if self.phase == "held":
@@ -370,8 +373,9 @@ class SeamTracker:
 
     def seam_timeout(self) -> float:
         """How old the newest seam may get while tracking: ``seam_timeout``, or ``seam_periods``
-        times the median interval of the last seams once there are 4 intervals, if shorter."""
-        t = self._seam_arrivals
+        times the seam period (the median interval between the capture stamps of the last
+        seams, once there are 4 intervals), if shorter."""
+        t = self._seam_stamps
         if len(t) < 5:
             return self.p.seam_timeout
         period = float(np.median(np.diff(np.asarray(t))))

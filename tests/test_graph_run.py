@@ -302,7 +302,7 @@ node = "liveness_nodes:StraightSeamSource"
 [[nodes]]
 name = "robot"
 node = "robot"
-params = {{ controller = "sim", mode = "track", speed = 0.01, seam_timeout = 30.0, torch = "fixed" }}
+params = {{ controller = "sim", mode = "track", speed = 0.01, seam_timeout = 30.0, seam_periods = 100.0, torch = "fixed" }}
 inputs.seam_robot = "src/seam"
 inputs.command = {{ key = "{unique_prefix('hold')}/command", external = true }}
 """)
