@@ -48,6 +48,9 @@ BACKOFF_MAX_S = 10.0
 STABLE_AFTER_S = 10.0
 STOP_GRACE_S = 5.0
 BARRIER_TIMEOUT_S = 15.0
+#: a process that has not sent its first heartbeat this long after its start is hung (SIGSTOPped
+#: or wedged while importing); generous, as the first import of a pipeline can take a while
+START_TIMEOUT_S = 60.0
 
 
 class GraphFatalError(WeldseamError):
@@ -314,7 +317,9 @@ class Supervisor:
         except OSError:
             return
         if unit.last_beat <= unit.started:
-            return                      # not beating yet (starting up): a crash is still noticed
+            if now - unit.started <= START_TIMEOUT_S:
+                return                  # not beating yet (starting up): a crash is still noticed
+            unit.last_beat = unit.started   # never beat (hung while starting): hung like any other
         silent = now - unit.last_beat
         if silent > self.graph.heartbeat_s * self.graph.hang_periods:
             unit.hung = True

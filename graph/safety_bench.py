@@ -267,6 +267,7 @@ def bench_stop(graph_path: str | None, node: str, injections: int, seed: int, pr
     rng = random.Random(seed)
     rows: list[dict[str, Any]] = []
     probe = None
+    clean, faults = None, []
     try:
         if not _wait(lambda: sup.session is not None, 30):
             raise RuntimeError("the supervisor did not start")
@@ -279,6 +280,10 @@ def bench_stop(graph_path: str | None, node: str, injections: int, seed: int, pr
                 m = probe.meta()
                 if m.get("phase") == "idle" and m.get("traces_done", 0) >= 1:
                     probe.command("start")
+                    time.sleep(0.3)
+                elif m.get("phase") == "stopped":          # a fault (not a hold): the operator's resume
+                    faults.append(str(m.get("fault")))
+                    probe.command("resume")
                     time.sleep(0.3)
                 return m.get("phase") == "trace" and m.get("moving")
 
@@ -338,7 +343,7 @@ def bench_stop(graph_path: str | None, node: str, injections: int, seed: int, pr
     return {"graph": graph_path, "node": node, "seam_timeout_s": params.get("seam_timeout"),
             "seam_periods": params.get("seam_periods", 3.0),
             "heartbeat_s": graph.heartbeat_s, "hang_periods": graph.hang_periods,
-            "stale_periods": graph.stale_periods, "clean": clean,
+            "stale_periods": graph.stale_periods, "clean": clean, "faults_resumed": faults,
             "injections": len(rows), "failed": len(rows) - len(ok), "all": figures(ok),
             "kill_9": figures([r for r in ok if r["injection"] == "kill -9"]),
             "sigstop": figures([r for r in ok if r["injection"] == "SIGSTOP"]), "rows": rows}

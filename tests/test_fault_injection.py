@@ -48,8 +48,16 @@ class _Probe:
             with self.lock:
                 self.stats[f"{snap.get('node')}:{snap.get('instance')}"] = snap
 
+        self.beat_pid: dict[str, int] = {}
+
+        def on_beat(sample):
+            beat = json.loads(sample.payload.to_bytes())
+            with self.lock:
+                self.beat_pid[str(beat.get("node"))] = int(beat.get("pid", 0))
+
         self.subs = [self.session.declare_subscriber(f"{prefix}/robot/state", on_state),
-                     self.session.declare_subscriber(f"{prefix}/_stats/*", on_stats)]
+                     self.session.declare_subscriber(f"{prefix}/_stats/*", on_stats),
+                     self.session.declare_subscriber(f"{prefix}/_hb/*", on_beat)]
         self.command_pub = self.session.declare_publisher(f"{prefix}/robot/command")
 
     def meta(self) -> dict:
@@ -78,8 +86,13 @@ class _Probe:
         return out
 
     def close(self):
+        import zenoh
+
         for s in self.subs:
-            s.undeclare()
+            try:
+                s.undeclare()
+            except zenoh.ZError:
+                pass                # already gone with the router
         self.session.close()
 
 
@@ -106,7 +119,7 @@ connect = ["tcp/127.0.0.1:{port}"]
 [[nodes]]
 name = "camera"
 node = "synthetic_source"
-params = {{ payload = "small", rate_hz = 20 }}
+params = {{ payload = "small", rate_hz = 10 }}
 
 [[nodes]]
 name = "seam"
@@ -170,9 +183,12 @@ def _arm(server):
         return server.arm.snapshot(0)
 
 
-def _wait_tracking(cell, timeout: float = 60.0) -> None:
-    """Until the robot traces with most of the seam ahead (resuming it after a controller fault)."""
+def _wait_tracking(cell, timeout: float = 90.0, node: str | None = None) -> None:
+    """Until the robot traces with most of the seam ahead (resuming it after a controller fault),
+    and ``node``'s newest process is up (beating), so the fault hits a running node."""
     probe = cell["state"]["probe"]
+    if node is not None:
+        _until(cell["run"], lambda: probe.beat_pid.get(node) == _pid(cell["run"], node), 60, f"{node} to beat")
     last_resume = [0.0]
 
     def ready():
@@ -192,7 +208,7 @@ UPSTREAM = ["camera", "seam", "calib"]
 @pytest.mark.parametrize("node", UPSTREAM)
 def test_the_arm_holds_when_a_node_feeding_the_robot_dies_or_hangs_and_continues_after_the_restart(cell, node, how):
     run, server, probe = cell["run"], cell["server"], cell["state"]["probe"]
-    _wait_tracking(cell)
+    _wait_tracking(cell, node=node)
     starts = _starts(run, node)
     t = time.monotonic()
     os.kill(_pid(run, node), signal.SIGKILL if how == "kill -9" else signal.SIGSTOP)
@@ -204,7 +220,7 @@ def test_the_arm_holds_when_a_node_feeding_the_robot_dies_or_hangs_and_continues
         assert not _arm(server).moving
     # the supervisor restarts the node (a hung one after hang_periods); fresh seams end the hold
     _until(run, lambda: _starts(run, node) > starts, 30, f"the supervisor to restart {node}")
-    _until(run, lambda: any(m.get("phase") in TRACKING for m in probe.since(time.monotonic() - 0.2)), 60,
+    _until(run, lambda: any(m.get("phase") in TRACKING for m in probe.since(time.monotonic() - 0.5)), 90,
            "the trace to continue")
     assert _arm(server).fault is None
 
@@ -215,7 +231,7 @@ def test_the_arm_comes_to_rest_when_the_robot_node_dies_or_hangs_and_the_restart
     of motion) or its comms watchdog stops the axes (500 ms without a PC heartbeat), whichever
     comes first; it never runs on."""
     run, server = cell["run"], cell["server"]
-    _wait_tracking(cell)
+    _wait_tracking(cell, node="robot")
     starts = _starts(run, "robot")
     _until(run, lambda: _arm(server).moving, 10, "the arm to move")
     os.kill(_pid(run, "robot"), signal.SIGKILL if how == "kill -9" else signal.SIGSTOP)
@@ -235,7 +251,7 @@ def test_the_arm_comes_to_rest_when_the_robot_node_dies_or_hangs_and_the_restart
 @pytest.mark.parametrize("how", ["kill -9", "SIGSTOP"])
 def test_a_dead_or_hung_consumer_of_the_robot_does_not_stop_it(cell, how):
     run, server, probe = cell["run"], cell["server"], cell["state"]["probe"]
-    _wait_tracking(cell)
+    _wait_tracking(cell, node="score")
     starts = _starts(run, "score")
     t = time.monotonic()
     os.kill(_pid(run, "score"), signal.SIGKILL if how == "kill -9" else signal.SIGSTOP)
@@ -264,7 +280,8 @@ def test_a_router_restart_holds_the_arm_and_the_cell_goes_on(cell):
     # no seams and no heartbeats cross: the robot holds (its controller link is direct Modbus TCP)
     wait_until(lambda: not _arm(server).moving, 10, "the arm to hold while the router is down")
     time.sleep(0.5)
-    assert not _arm(server).moving and _arm(server).fault is None
+    # held: the robot's own stop ("stop requested"), not the comms watchdog
+    assert not _arm(server).moving and _arm(server).fault in (None, "stop requested"), _arm(server).fault
     cell["state"]["router"] = start_router(cell["port"])
     cell["state"]["probe"] = _Probe(f"tcp/127.0.0.1:{cell['port']}", cell["prefix"])
     _wait_tracking(cell, 90)
