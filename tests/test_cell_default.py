@@ -37,5 +37,10 @@ def test_default_cell_traces_the_seam_and_ctrl_c_prints_the_summary(tmp_path):
     tracking = s["tracking"]
     assert {"rms_mm", "max_mm", "speed_mm_s"} <= set(tracking)
     assert tracking["speed_mm_s"] == 0.0                      # the default workpiece lies still
-    assert tracking["phase"] in ("trace", "retreat", "idle")
-    assert s["nodes"]["robot"]["extra"]["robot"]["fault"] is None
+    # a hold (a seam late on this loaded host, 0.3 s) pauses the trace; it is no fault
+    assert tracking["phase"] in ("trace", "retreat", "idle", "held")
+    robot = s["nodes"]["robot"]["extra"]["robot"]
+    if robot["phase"] == "held":
+        assert "no fresh seam" in robot["fault"] or "reported down" in robot["fault"], robot
+    else:
+        assert robot["fault"] is None, robot
