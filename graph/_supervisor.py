@@ -48,6 +48,9 @@ BACKOFF_MAX_S = 10.0
 STABLE_AFTER_S = 10.0
 STOP_GRACE_S = 5.0
 BARRIER_TIMEOUT_S = 15.0
+#: a process that has not sent its first heartbeat this long after its start is hung (SIGSTOPped
+#: or wedged while importing); generous, as the first import of a pipeline can take a while
+START_TIMEOUT_S = 60.0
 
 
 class GraphFatalError(WeldseamError):
@@ -87,8 +90,13 @@ class _Unit:
 class Supervisor:
     def __init__(self, graph: GraphSpec, *, host: str | None = None, inproc: bool = False,
                  duration_s: float | None = None, out: TextIO | None = None,
-                 log: Callable[[str], None] | None = None, quiet: bool = False):
+                 log: Callable[[str], None] | None = None, quiet: bool = False, timeline_s: float | None = 10.0):
+        """``timeline_s``: period of the summary's timeline (resident memory, latency) and drift."""
+        from weldseam.graph._timeline import Timeline
+
         self.graph = graph
+        self.timeline = Timeline(timeline_s, duration_s, end_to_end=bool(graph.report.get("end_to_end"))) \
+            if timeline_s else None
         self.host = host
         self.inproc = inproc
         self.duration_s = duration_s
@@ -149,6 +157,8 @@ class Supervisor:
                 self._tend_barrier(units, now, t0)
                 if self.fatal:
                     break
+                if self.timeline is not None and self.timeline.due(now - t0):
+                    self._sample(units, now - t0)
                 if all(u.finished for u in units):
                     self.log("every node finished")
                     break
@@ -162,9 +172,25 @@ class Supervisor:
             self._close_session()
         duration = time.monotonic() - t0
         summary = self.stats.summary(round(duration, 3))
+        if self.timeline is not None:
+            from weldseam.graph._timeline import lost_reliable
+
+            summary["lost_reliable"] = lost_reliable(summary["nodes"], self.graph)
+            summary["timeline_period_s"] = self.timeline.period_s
+            summary["drift"] = self.timeline.drift(duration)
+            summary["timeline"] = self.timeline.points
         if self.fatal:
             summary["fatal"] = self.fatal
         return summary
+
+    def _sample(self, units: list[_Unit], t_s: float) -> None:
+        from weldseam.graph._timeline import rss_mb
+
+        rss = {"supervisor": rss_mb(os.getpid())}
+        for u in units:
+            if u.proc is not None and u.proc.poll() is None:
+                rss[u.name] = rss_mb(u.proc.pid)
+        self.timeline.sample(t_s, rss, self.stats.take_window())
 
     # -- sessions ----------------------------------------------------------------------
     def _open_session(self) -> None:
@@ -291,7 +317,9 @@ class Supervisor:
         except OSError:
             return
         if unit.last_beat <= unit.started:
-            return                      # not beating yet (starting up): a crash is still noticed
+            if now - unit.started <= START_TIMEOUT_S:
+                return                  # not beating yet (starting up): a crash is still noticed
+            unit.last_beat = unit.started   # never beat (hung while starting): hung like any other
         silent = now - unit.last_beat
         if silent > self.graph.heartbeat_s * self.graph.hang_periods:
             unit.hung = True
