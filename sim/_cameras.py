@@ -81,18 +81,31 @@ def look_at(position: np.ndarray, target: np.ndarray, roll_rad: float = 0.0) -> 
 
 def place_camera(rng: np.random.Generator, centre: np.ndarray, default_distance: float,
                  distance: float | None = None, elevation_deg: float | None = None,
-                 azimuth_deg: float | None = None) -> tuple[np.ndarray, dict]:
+                 azimuth_deg: float | None = None, *, distance_range_m: tuple[float, float] | None = None,
+                 elevation_range_deg: tuple[float, float] = ELEVATION_RANGE_DEG, roll_max_deg: float = 3.0,
+                 axis_azimuth_deg: float | None = None,
+                 off_perpendicular_deg: float | None = None) -> tuple[np.ndarray, dict]:
     """Draw a camera pose around ``centre`` (world); overrides fix single values.
 
     Distance (from ``centre``) defaults to the camera's working distance +-10 %
-    within 0.5-1.2 m; elevation 30-70 deg above the table; azimuth uniform; the
-    aim point is off ``centre`` by up to 2 cm and the roll is within +-3 deg.
+    within 0.5-1.2 m, or uniform in ``distance_range_m``; elevation 30-70 deg
+    above the table; azimuth uniform, or, for a body of revolution whose axis
+    lies along ``axis_azimuth_deg``, within ``off_perpendicular_deg`` of
+    perpendicular to it on either side; the aim point is off ``centre`` by up
+    to 2 cm and the roll is within +-``roll_max_deg``.
     """
-    d_draw = float(np.clip(default_distance * rng.uniform(0.9, 1.1), *DISTANCE_RANGE_M))
-    el_draw = float(rng.uniform(*ELEVATION_RANGE_DEG))
-    az_draw = float(rng.uniform(0.0, 360.0))
+    if distance_range_m is None:
+        d_draw = float(np.clip(default_distance * rng.uniform(0.9, 1.1), *DISTANCE_RANGE_M))
+    else:
+        d_draw = float(rng.uniform(*distance_range_m))
+    el_draw = float(rng.uniform(*elevation_range_deg))
+    if axis_azimuth_deg is None or off_perpendicular_deg is None:
+        az_draw = float(rng.uniform(0.0, 360.0))
+    else:
+        side = 90.0 + 180.0 * float(rng.integers(0, 2))
+        az_draw = float(axis_azimuth_deg + side + rng.uniform(-off_perpendicular_deg, off_perpendicular_deg))
     aim = rng.uniform(-0.02, 0.02, 3)
-    roll = float(np.deg2rad(rng.uniform(-3.0, 3.0)))
+    roll = float(np.deg2rad(rng.uniform(-roll_max_deg, roll_max_deg)))
     d = d_draw if distance is None else float(distance)
     el = el_draw if elevation_deg is None else float(elevation_deg)
     az = az_draw if azimuth_deg is None else float(azimuth_deg)
@@ -103,5 +116,8 @@ def place_camera(rng: np.random.Generator, centre: np.ndarray, default_distance:
     e, a = np.deg2rad(el), np.deg2rad(az)
     position = np.asarray(centre, float) + d * np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
     pose = look_at(position, np.asarray(centre, float) + aim, roll)
-    return pose, {"distance_m": d, "elevation_deg": el, "azimuth_deg": az % 360.0,
-                  "aim_offset_m": aim.tolist(), "roll_deg": float(np.rad2deg(roll))}
+    info = {"distance_m": d, "elevation_deg": el, "azimuth_deg": az % 360.0,
+            "aim_offset_m": aim.tolist(), "roll_deg": float(np.rad2deg(roll))}
+    if axis_azimuth_deg is not None and off_perpendicular_deg is not None:
+        info["off_perpendicular_deg"] = float((az - axis_azimuth_deg - 90.0 + 90.0) % 180.0 - 90.0)
+    return pose, info

@@ -22,6 +22,7 @@ import numpy as np
 from weldseam.errors import InputError
 from weldseam.sim._mesh import (TriMesh, box, extrude_between, frustum, grid_surface, segments_for,
                                 solid)
+from weldseam.sim._profiles import PROFILES, CylinderRanges
 
 SEAM_SPACING_M = 1e-3
 WIDE_GAP_M = (0.010, 0.020)
@@ -54,6 +55,7 @@ class Workpiece:
     half_b: TriMesh
     seams: tuple[SeamCurve, ...]
     params: dict = field(default_factory=dict)
+    axis: tuple[float, float, float] | None = None  # horizontal axis of a body of revolution (workpiece frame)
 
     def footprint(self) -> tuple[np.ndarray, np.ndarray]:
         """Plan bounding box (xy min, xy max) in the workpiece frame."""
@@ -101,7 +103,7 @@ def _recentred(wp: Workpiece) -> Workpiece:
     t = np.eye(4)
     t[:3, 3] = shift
     return Workpiece(wp.family, wp.joint, wp.gap_m, wp.half_a.translated(shift), wp.half_b.translated(shift),
-                     tuple(s.transformed(t) for s in wp.seams), wp.params)
+                     tuple(s.transformed(t) for s in wp.seams), wp.params, wp.axis)
 
 
 # --------------------------------------------------------------------------- cylinders
@@ -135,23 +137,26 @@ def _cut_cylinder(radius: float, length: float, gap: float, cut: Callable[[np.nd
 
 
 def _cylinder_family(name: str, kind: str, tight: bool) -> Callable:
-    def build(rng: np.random.Generator, gap: float | None = None) -> Workpiece:
-        radius = float(rng.uniform(0.030, 0.060))
+    def build(rng: np.random.Generator, gap: float | None = None, ranges: CylinderRanges | None = None) -> Workpiece:
+        # the draws keep their order whatever the ranges, so a classic seed gives its old scene
+        rg = ranges or PROFILES["classic"].cylinder
+        radius = float(rng.uniform(*rg.radius_m))
         g = _draw_gap(rng, tight, gap)
         params: dict = {"radius_m": radius}
+        n = segments_for(radius)
         if kind == "straight":
             def cut(r, t):
                 return np.zeros(np.broadcast(r, t).shape)
             reach = 0.0
         elif kind == "inclined":
-            tilt = float(np.deg2rad(rng.uniform(15.0, 40.0)))
+            tilt = float(np.deg2rad(rng.uniform(*rg.tilt_deg)))
             psi = float(rng.uniform(0, 2 * np.pi))
             params.update(tilt_deg=float(np.rad2deg(tilt)), tilt_azimuth_deg=float(np.rad2deg(psi)))
 
             def cut(r, t):
                 return np.tan(tilt) * r * np.cos(t - psi)
             reach = radius * np.tan(tilt)
-        else:  # curved: axial position varies with the angle, constant along each radius
+        elif rg.wave_periods is None:  # curved (classic): first and second harmonic mixed
             c2 = float(rng.uniform(0.5, 1.0))
             phi1, phi2 = rng.uniform(0, 2 * np.pi, 2)
             t_dense = np.linspace(0, 2 * np.pi, 4096, endpoint=False)
@@ -161,17 +166,28 @@ def _cylinder_family(name: str, kind: str, tight: bool) -> Callable:
             u = unit(t_dense)
             norm = float(np.abs(u).max())
             slope = float(np.abs(np.gradient(u, t_dense)).max()) / norm
-            amp = float(rng.uniform(0.008, 0.020))
-            amp = min(amp, 0.7 * radius / slope)  # rim slope <= 0.7: a cut a saw could make
+            amp = float(rng.uniform(*rg.wave_amplitude_m))
+            if rg.max_rim_slope is not None:
+                amp = min(amp, rg.max_rim_slope * radius / slope)  # rim slope capped: a cut a saw could make
             params.update(amplitude_m=amp, second_harmonic=c2)
 
             def cut(r, t):
                 return amp * unit(t) / norm + 0.0 * r
             reach = amp
+        else:  # curved (wide): a wave of k whole periods round the circumference
+            k = int(rng.integers(rg.wave_periods[0], rg.wave_periods[1] + 1))
+            phase = float(rng.uniform(0, 2 * np.pi))
+            amp = float(rng.uniform(*rg.wave_amplitude_m))
+            params.update(amplitude_m=amp, periods=k, rim_slope=amp * k / radius)
+            # 48 segments a period keep the polygon within 0.2 % of the amplitude of the true wave
+            n = max(n, 8 * int(np.ceil(48 * k / 8)))
+
+            def cut(r, t):
+                return amp * np.sin(k * t + phase) + 0.0 * r
+            reach = amp
         length = float(rng.uniform(0.150, 0.300))
         length = max(length, 2 * (reach + g / 2 + 0.030))
         params["length_m"] = length
-        n = segments_for(radius)
         a, b = _cut_cylinder(radius, length, g, cut, n)
 
         def seam(s):
@@ -186,7 +202,7 @@ def _cylinder_family(name: str, kind: str, tight: bool) -> Callable:
         to_wp[:3, :3] = _CYL_TO_WP
         to_wp[2, 3] = radius
         wp = Workpiece(name, "butt", g, a.transformed(to_wp), b.transformed(to_wp), (curve.transformed(to_wp),),
-                       params)
+                       params, axis=(1.0, 0.0, 0.0))
         return _recentred(wp)
     return build
 
@@ -217,7 +233,8 @@ def _sphere(rng: np.random.Generator, gap: float | None = None) -> Workpiece:
         return ea, eb, np.stack([np.zeros_like(s), ct, st], -1)
 
     curve = sample_seam(seam, 0.0, 2 * np.pi, True, g)
-    return _recentred(Workpiece("sphere", "butt", g, halves[0], halves[1], (curve,), {"radius_m": radius}))
+    return _recentred(Workpiece("sphere", "butt", g, halves[0], halves[1], (curve,), {"radius_m": radius},
+                                axis=(1.0, 0.0, 0.0)))
 
 
 def _cone(rng: np.random.Generator, gap: float | None = None) -> Workpiece:
@@ -357,15 +374,16 @@ class Family:
     description: str
     build: Callable[..., Workpiece]
     group: str
+    cylinder: bool = False  # built from a profile's cylinder ranges: ``build(rng, gap, ranges=...)``
 
 
 FAMILIES: dict[str, Family] = {f.name: f for f in (
     Family("paper_straight", "cylinder lying on the table, cut square to its axis, wide gap 10-20 mm",
-           _cylinder_family("paper_straight", "straight", False), "paper"),
+           _cylinder_family("paper_straight", "straight", False), "paper", cylinder=True),
     Family("paper_inclined", "cylinder lying on the table, cut on a plane tilted 15-40 deg, wide gap",
-           _cylinder_family("paper_inclined", "inclined", False), "paper"),
+           _cylinder_family("paper_inclined", "inclined", False), "paper", cylinder=True),
     Family("paper_curved", "cylinder lying on the table, wavy (non-planar) cut, wide gap",
-           _cylinder_family("paper_curved", "curved", False), "paper"),
+           _cylinder_family("paper_curved", "curved", False), "paper", cylinder=True),
     Family("sphere", "sphere (radius 40-80 mm) cut through its centre by a vertical plane, wide gap",
            _sphere, "shapes"),
     Family("cone", "standing truncated cone cut square to its axis, upper part lifted by the gap",
@@ -375,9 +393,9 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
     Family("plates_curved", "two flat plates, butt joint along a curved (sinusoidal) edge, wide gap",
            _plates_family("plates_curved", True, False), "shapes"),
     Family("tight_straight", "as paper_straight with a tight gap of 1-4 mm",
-           _cylinder_family("tight_straight", "straight", True), "tight"),
+           _cylinder_family("tight_straight", "straight", True), "tight", cylinder=True),
     Family("tight_curved", "as paper_curved with a tight gap of 1-4 mm",
-           _cylinder_family("tight_curved", "curved", True), "tight"),
+           _cylinder_family("tight_curved", "curved", True), "tight", cylinder=True),
     Family("tight_plates", "as plates_straight with a tight gap of 1-4 mm",
            _plates_family("tight_plates", False, True), "tight"),
     Family("fillet", "T joint: upright plate on a base plate, gap 0, seams along both inside corners",

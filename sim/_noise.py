@@ -89,6 +89,29 @@ class ToFNoise:
     of that ``dropout`` everywhere and up to ``dark_dropout`` more on black
     surfaces (``dark_dropout * (1 - rho)^8``). Multipath: pixels in concave corners (their
     neighbours facing them) read up to ``multipath_m`` too far.
+
+    Multipath interference (``mpi_gain`` > 0, the ``tof_mpi`` model): the
+    emitter lights every surface at once, so a pixel also receives light that
+    bounced off *another* surface first. A continuous-wave sensor measures the
+    phase of the sum of the returns, so the indirect light, which travelled
+    farther, pulls the range long. Per pixel P (range ``r``, normal ``n_p``,
+    incidence ``cos_p0``), every surface patch Q within ``mpi_radius_m``
+    (sampled on the image, ``mpi_samples`` per side; range ``r_q``, albedo
+    ``rho_q``, normal ``n_q``, incidence ``cos_q0``, projected area ``a_q`` =
+    (pixel pitch z_q / f)^2) facing P adds a return of relative amplitude
+
+    ``w_q = mpi_gain * rho_q a_q cos_q cos_p r^2 / (pi r_q^2 cos_q0 |PQ|^2 cos_p0)``
+
+    (Lambertian second bounce; ``cos_q``, ``cos_p`` the angles of the normals
+    to the line PQ) with path excess ``e_q = (r_q + |PQ| - r) / 2`` in range.
+    The measured range is ``r + atan2(sum w_q sin(k e_q), 1 + sum w_q cos(k e_q)) / k``,
+    ``k = 4 pi f_mod / c`` (``mpi_frequency_hz``). Unlike ``multipath_m``
+    (a fixed few-mm bump one 3-px ring from a crease), this error comes from
+    the scene: it grows with the albedo and size of the facing surface, peaks a
+    centimetre or two out from a concave crease (T joint, cylinder on the
+    table, clutter against the workpiece) and fades over ``mpi_radius_m``; flat
+    or convex surroundings add nothing. Shadowing between Q and P is ignored
+    (image-space approximation, as in real-time ToF simulators).
     """
 
     name: str = "tof"
@@ -109,6 +132,10 @@ class ToFNoise:
     min_range_m: float = 0.5
     max_range_m: float = 4.5
     quantization_m: float = 0.001      # the depth stream is whole millimetres
+    mpi_gain: float = 0.0              # multipath interference: 0 off, 1 Lambertian second bounce
+    mpi_radius_m: float = 0.05         # surfaces farther than this from a pixel do not feed it
+    mpi_samples: int = 6               # image samples per half-side of the window
+    mpi_frequency_hz: float = 80e6     # modulation frequency (Kinect v2's highest of three)
 
 
 @dataclass(frozen=True)
@@ -124,8 +151,28 @@ class StereoNoise:
     ``baseline_m`` along +x) have no depth. Block matching widens foreground
     edges by up to ``edge_fattening_px`` columns. Holes come in blobs
     (``hole_fraction`` of the image, blobs about ``hole_size_px`` wide), plus
-    ``dropout`` scattered single pixels. Texture-less surfaces are *not*
-    modelled (the dot projector of the Pro is assumed on).
+    ``dropout`` scattered single pixels. With the defaults texture-less
+    surfaces are *not* modelled (the dot projector of the Pro is assumed on).
+
+    The ``stereo_filtered`` model adds what the device's matcher and its
+    post-processing do, errors of another kind than Gaussian disparity noise:
+
+    - *Texture-dependent matching failures* (``texture_threshold`` > 0): the
+      matcher needs contrast in its window; on an untextured part that comes
+      from the projector's dots, whose image brightness falls as
+      ``T = rho cos(theta) (1 m / z)^2``. A pixel fails with probability
+      ``1 / (1 + (T / texture_threshold)^4)``, decided per cell of
+      ``texture_cell_px`` pixels (a failed window loses a clump, not a pixel):
+      dark, far and slanted surfaces lose their depth, bright near ones keep it.
+    - *Median filter* (``median_px`` = 3, 5, 7: the on-device kernel size):
+      each disparity becomes the median of the valid ones in its window (none
+      where fewer than half are valid). Structures narrower than half a
+      window (a tight gap, a thin rim) are filled in with the surface around
+      them; corners round off.
+    - *Speckle filter* (``speckle_range_px`` > 0): a disparity with fewer than
+      ``speckle_min_fraction`` of its ``speckle_window_px`` window agreeing
+      within ``speckle_range_px`` is a speckle and is removed, which eats
+      small isolated patches and the frayed borders of holes.
     """
 
     name: str = "stereo"
@@ -142,6 +189,12 @@ class StereoNoise:
     hole_fraction: float = 0.02
     hole_size_px: int = 12
     dropout: float = 0.005
+    texture_threshold: float = 0.0     # projector-texture level where half the matches fail (0: off)
+    texture_cell_px: int = 4
+    median_px: int = 0                 # median filter kernel (0: off; 3, 5 or 7)
+    speckle_range_px: float = 0.0      # disparities within this agree (0: speckle filter off)
+    speckle_window_px: int = 5
+    speckle_min_fraction: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -173,13 +226,19 @@ class StructuredLightNoise:
 
 NoiseModel = Union[NoNoise, ToFNoise, StereoNoise, StructuredLightNoise]
 
-NOISE_MODELS: dict[str, NoiseModel] = {m.name: m for m in (ToFNoise(), StereoNoise(), StructuredLightNoise(),
-                                                           NoNoise())}
+NOISE_MODELS: dict[str, NoiseModel] = {m.name: m for m in (
+    ToFNoise(), StereoNoise(), StructuredLightNoise(), NoNoise(),
+    # the wide scene profile's models: effects of other kinds (issue 13)
+    ToFNoise(name="tof_mpi", multipath_m=0.0, mpi_gain=1.0),
+    StereoNoise(name="stereo_filtered", texture_threshold=0.08, median_px=5, speckle_range_px=1.0),
+)}
 NOISE_DESCRIPTIONS = {
     "tof": "Kinect v2-like ToF: range noise by range/angle/albedo, flying pixels, grazing and dark dropouts, multipath",
     "stereo": "OAK-like active stereo: disparity noise, 1/8 px steps, occlusion shadows, fattened edges, holes",
     "structured_light": "Kinect v1-like: disparity quantisation steps, projector shadows, dropouts",
     "none": "exact depth (for tests)",
+    "tof_mpi": "tof with multipath interference: second-bounce returns from facing surfaces pull ranges long",
+    "stereo_filtered": "stereo with texture-dependent matching failures, the on-device median and speckle filters",
 }
 
 
@@ -393,6 +452,81 @@ def _tof_kernel():
     return tof
 
 
+_MPI_KERNEL = None
+
+
+def _mpi_kernel():
+    """Multipath interference (see :class:`ToFNoise`): one thread per pixel sums its neighbours' returns."""
+    global _MPI_KERNEL
+    if _MPI_KERNEL is not None:
+        return _MPI_KERNEL
+    from weldseam.kernels.device import warp
+
+    wp = warp()
+
+    @wp.kernel
+    def mpi(rng_img: wp.array2d(dtype=float), normals: wp.array2d(dtype=wp.vec3), albedo: wp.array2d(dtype=float),
+            fx: float, fy: float, cx: float, cy: float, radius_m: float, samples: int, max_px: int,
+            gain: float, k_phase: float, out: wp.array2d(dtype=float)):
+        v, u = wp.tid()
+        h = rng_img.shape[0]
+        w = rng_img.shape[1]
+        r = rng_img[v, u]
+        out[v, u] = r
+        if not wp.isfinite(r):
+            return
+        ray = wp.normalize(wp.vec3((float(u) - cx) / fx, (float(v) - cy) / fy, 1.0))
+        p = ray * r
+        n = normals[v, u]
+        cos_p0 = wp.abs(wp.dot(n, ray))
+        if cos_p0 < 0.05:
+            return
+        reach = wp.min(int(radius_m * fx / p[2]), max_px)
+        if reach < 1:
+            return
+        step = wp.max(1, reach / samples)
+        count = reach / step
+        cell = float(step) / fx
+        sum_c = float(0.0)
+        sum_s = float(0.0)
+        for j in range(-count, count + 1):
+            vv = v + j * step
+            if vv < 0 or vv >= h:
+                continue
+            for i in range(-count, count + 1):
+                uu = u + i * step
+                if uu < 0 or uu >= w or (i == 0 and j == 0):
+                    continue
+                rq = rng_img[vv, uu]
+                if not wp.isfinite(rq):
+                    continue
+                nq = normals[vv, uu]
+                if wp.dot(n, nq) > 0.995:  # (nearly) coplanar: the two patches exchange no light
+                    continue
+                rayq = wp.normalize(wp.vec3((float(uu) - cx) / fx, (float(vv) - cy) / fy, 1.0))
+                q = rayq * rq
+                d = p - q
+                dist = wp.length(d)
+                if dist < 1.0e-4 or dist > radius_m:
+                    continue
+                d = d / dist
+                cq = wp.dot(nq, d)
+                cp = -wp.dot(n, d)
+                if cq <= 0.0 or cp <= 0.0:
+                    continue
+                cos_q0 = wp.max(wp.abs(wp.dot(nq, rayq)), 0.1)
+                area = (cell * q[2]) * (cell * q[2])
+                wq = gain * wp.clamp(albedo[vv, uu], 0.02, 1.0) * area * cq * cp * r * r \
+                    / (3.14159265 * rq * rq * cos_q0 * dist * dist * cos_p0)
+                phase = k_phase * 0.5 * (rq + dist - r)
+                sum_c += wq * wp.cos(phase)
+                sum_s += wq * wp.sin(phase)
+        out[v, u] = r + wp.atan2(sum_s, 1.0 + sum_c) / k_phase
+
+    _MPI_KERNEL = mpi
+    return mpi
+
+
 class _Buffers:
     """Device arrays by name and shape, allocated once and reused frame after frame."""
 
@@ -438,6 +572,12 @@ def _tof(m: ToFNoise, r: np.ndarray, normals: np.ndarray, rho: np.ndarray, intr:
     bufs = [_BUFFERS.upload("range", r, float, device),
             _BUFFERS.upload("normals", normals.astype(np.float32, copy=False), wp.vec3, device),
             _BUFFERS.upload("albedo", rho.astype(np.float32), float, device)]
+    if m.mpi_gain > 0:  # the second bounce first: the sensor's random errors act on the mixed return
+        mixed = _BUFFERS.get("mpi", (h, w), float, device)
+        wp.launch(_mpi_kernel(), dim=(h, w), inputs=[
+            *bufs, intr.fx, intr.fy, intr.cx, intr.cy, m.mpi_radius_m, int(m.mpi_samples), 48,
+            m.mpi_gain, 4 * np.pi * m.mpi_frequency_hz / 299792458.0], outputs=[mixed], device=device)
+        bufs[0] = mixed
     rand = [_BUFFERS.upload("gauss", gauss, float, device), _BUFFERS.upload("uniform", uniform, wp.vec3, device)]
     out = _BUFFERS.get("out", (h, w), float, device)
     wp.launch(_tof_kernel(), dim=(h, w), inputs=[
@@ -508,7 +648,17 @@ def _triangulating(m: StereoNoise | StructuredLightNoise, z: np.ndarray, theta: 
     if isinstance(m, StereoNoise):
         drop |= _blob_holes(rng, z.shape, m.hole_fraction, m.hole_size_px)
         drop |= (disparity > m.max_disparity_px) | (disparity < m.min_disparity_px)
-        out = fb / np.maximum(disparity, step)
+        if m.texture_threshold > 0:
+            drop |= _texture_failures(rng, z, theta, rho, m.texture_threshold, m.texture_cell_px)
+        if m.median_px > 1 or m.speckle_range_px > 0:
+            disparity = np.where(valid & ~drop, disparity, np.nan)
+            if m.median_px > 1:
+                disparity = _median(disparity, m.median_px)
+            if m.speckle_range_px > 0:
+                disparity = _despeckle(disparity, m.speckle_window_px, m.speckle_range_px, m.speckle_min_fraction)
+            valid = np.isfinite(disparity)
+            drop = ~valid
+        out = fb / np.maximum(np.nan_to_num(disparity, nan=step), step)
     else:
         p = m.dark_dropout * (1.0 - rho) ** 8 + m.grazing_dropout * _ramp(deg, m.grazing_dropout_start_deg,
                                                                            m.grazing_invalid_deg)
@@ -516,3 +666,46 @@ def _triangulating(m: StereoNoise | StructuredLightNoise, z: np.ndarray, theta: 
         out = fb / np.maximum(disparity, step)
         drop |= (out < m.min_range_m) | (out > m.max_range_m)
     return np.where(valid & ~drop, out, np.nan)
+
+
+def _windows(a: np.ndarray, size: int, fill: float = np.nan) -> np.ndarray:
+    """``H x W x size^2`` views of each pixel's ``size x size`` window (``fill`` past the border)."""
+    k = size // 2
+    padded = np.pad(a, k, constant_values=fill)
+    win = np.lib.stride_tricks.sliding_window_view(padded, (size, size))
+    return win.reshape(a.shape[0], a.shape[1], size * size)
+
+
+def _median(disparity: np.ndarray, size: int) -> np.ndarray:
+    """Median of the valid disparities in each window; NaN where fewer than half of it are valid."""
+    win = np.sort(_windows(disparity.astype(np.float32), size), axis=-1)  # NaNs sort last
+    n = np.count_nonzero(np.isfinite(win), axis=-1)
+    lo = np.take_along_axis(win, np.maximum((n - 1) // 2, 0)[..., None], axis=-1)[..., 0]
+    hi = np.take_along_axis(win, np.maximum(n // 2, 0)[..., None], axis=-1)[..., 0]
+    with np.errstate(invalid="ignore"):
+        out = 0.5 * (lo + hi)
+    return np.where(n * 2 >= size * size, out, np.nan).astype(np.float32)
+
+
+def _despeckle(disparity: np.ndarray, size: int, agree_px: float, min_fraction: float) -> np.ndarray:
+    """Remove disparities that too few of their window's neighbours agree with (speckles)."""
+    win = _windows(disparity, size)
+    with np.errstate(invalid="ignore"):
+        agree = np.count_nonzero(np.abs(win - disparity[..., None]) <= agree_px, axis=-1) - 1
+    keep = agree >= min_fraction * (size * size - 1)
+    return np.where(keep, disparity, np.nan)
+
+
+def _texture_failures(rng: np.random.Generator, z: np.ndarray, theta: np.ndarray, rho: np.ndarray,
+                      threshold: float, cell: int) -> np.ndarray:
+    """Pixels whose matching window lacks the projector's texture (see :class:`StereoNoise`)."""
+    h, w = z.shape
+    with np.errstate(invalid="ignore", divide="ignore"):
+        texture = rho * np.cos(theta) / np.where(np.isfinite(z) & (z > 0), z, np.inf) ** 2
+        p_fail = 1.0 / (1.0 + (texture / threshold) ** 4)
+    cell = max(1, int(cell))
+    ov, ou = (int(x) for x in rng.integers(0, cell, 2))
+    draws = rng.random(((h + ov) // cell + 1, (w + ou) // cell + 1), dtype=np.float32)
+    vv = (np.arange(h) + ov) // cell
+    uu = (np.arange(w) + ou) // cell
+    return draws[vv[:, None], uu[None, :]] < p_fail

@@ -23,6 +23,7 @@ from weldseam.sim._cameras import CameraModel, camera as camera_model, place_cam
 from weldseam.sim._families import Workpiece, family as family_spec
 from weldseam.sim._mesh import TriMesh, box, cylinder, sphere
 from weldseam.sim._noise import (NoiseModel, SystematicBias, apply_noise, needs_shadow, noise_model)
+from weldseam.sim._profiles import SceneProfile, profile as scene_profile
 from weldseam.sim._render import Renderer, SceneMesh, rigid_inverse
 from weldseam.sim._truth import (LABEL_CLUTTER, LABEL_HALF_A, LABEL_HALF_B, LABEL_NONE, LABEL_TABLE, GroundTruth,
                                  SeamTruth, truth_paths)
@@ -80,6 +81,7 @@ class _Layout:
     albedo_a: float
     albedo_b: float
     motion: _Motion | None = None
+    profile: str = "classic"
 
     def workpiece_pose(self, t: float = 0.0) -> np.ndarray:
         offset, dyaw = self.motion.offset(t) if self.motion else (np.zeros(2), 0.0)
@@ -101,7 +103,7 @@ def _pose_xy_yaw(xy: np.ndarray, yaw: float) -> np.ndarray:
 
 # --------------------------------------------------------------------------- layout
 
-def _room_and_table(rng: np.random.Generator) -> tuple[list[SceneMesh], np.ndarray]:
+def _room_and_table(rng: np.random.Generator, prof: SceneProfile) -> tuple[list[SceneMesh], np.ndarray]:
     tx, ty = float(rng.uniform(1.2, 1.6)), float(rng.uniform(0.8, 1.0))
     top_t = 0.04
     table = [box((tx, ty, top_t), (0.0, 0.0, -top_t / 2))]
@@ -110,10 +112,17 @@ def _room_and_table(rng: np.random.Generator) -> tuple[list[SceneMesh], np.ndarr
         for sy in (-1, 1):
             table.append(box((leg, leg, TABLE_HEIGHT_M - top_t),
                              (sx * (tx / 2 - 0.08), sy * (ty / 2 - 0.08), -top_t - (TABLE_HEIGHT_M - top_t) / 2)))
-    rx, ry = float(rng.uniform(4.0, 6.0)), float(rng.uniform(4.0, 6.0))
-    ox, oy = rng.uniform(-0.6, 0.6, 2)
+    rx, ry = float(rng.uniform(*prof.room_m)), float(rng.uniform(*prof.room_m))
     height = 2.6
-    room = box((rx, ry, height), (float(ox), float(oy), -TABLE_HEIGHT_M + height / 2))
+    if not prof.room_yaw:
+        ox, oy = rng.uniform(-prof.room_offset_m, prof.room_offset_m, 2)
+        room = box((rx, ry, height), (float(ox), float(oy), -TABLE_HEIGHT_M + height / 2))
+    else:  # the table stands anywhere in the room, turned: walls 0.2 m or more past its corners
+        reach = 0.5 * float(np.hypot(tx, ty)) + 0.2
+        ox, oy = (float(rng.uniform(-1, 1)) * max(0.0, min(prof.room_offset_m, r / 2 - reach)) for r in (rx, ry))
+        yaw = float(rng.uniform(0, 2 * np.pi))
+        room = box((rx, ry, height), (ox, oy, -TABLE_HEIGHT_M + height / 2), cell=0.5)
+        room = room.transformed(_pose_xy_yaw(np.zeros(2), yaw))
     meshes = [SceneMesh(room, LABEL_NONE, albedo=float(rng.uniform(0.4, 0.8)), name="room"),
               SceneMesh(TriMesh.merge(table), LABEL_TABLE, albedo=float(rng.uniform(0.3, 0.6)), name="table")]
     return meshes, np.array([tx, ty])
@@ -183,7 +192,7 @@ def _place_clutter(rng: np.random.Generator, count: int, workpiece: Workpiece, p
 def _aim_camera(rng: np.random.Generator, target: np.ndarray, cam: CameraModel, workpiece: Workpiece,
                 pose: np.ndarray, renderer: Renderer, model: NoiseModel, distance: float | None,
                 elevation_deg: float | None, azimuth_deg: float | None, tries: int = 12,
-                min_visible: float = 0.2) -> tuple[np.ndarray, dict]:
+                min_visible: float = 0.2, prof: SceneProfile | None = None) -> tuple[np.ndarray, dict]:
     """Draw camera poses until one sees at least ``min_visible`` of the seam samples.
 
     An operator mounts the camera where it sees the joint: a lap seam seen from
@@ -194,9 +203,16 @@ def _aim_camera(rng: np.random.Generator, target: np.ndarray, cam: CameraModel, 
     seams = [c.transformed(pose) for c in workpiece.seams]
     total = sum(len(c.centerline) for c in seams)
     fixed = distance is not None and elevation_deg is not None and azimuth_deg is not None
+    prof = prof or scene_profile(None)
+    kw: dict = {"distance_range_m": prof.distance_m, "elevation_range_deg": prof.elevation_deg,
+                "roll_max_deg": prof.roll_deg}
+    if workpiece.axis is not None and prof.revolution_azimuth_deg is not None:
+        axis = pose[:3, :3] @ np.asarray(workpiece.axis, float)
+        kw.update(axis_azimuth_deg=float(np.degrees(np.arctan2(axis[1], axis[0]))),
+                  off_perpendicular_deg=prof.revolution_azimuth_deg)
     best = None
     for _ in range(1 if fixed else tries):
-        cam_pose, info = place_camera(rng, target, cam.distance_m, distance, elevation_deg, azimuth_deg)
+        cam_pose, info = place_camera(rng, target, cam.distance_m, distance, elevation_deg, azimuth_deg, **kw)
         seen = sum(int(v.sum()) for v in _seam_visibility(renderer, parts, cam_pose, seams, model)) / total
         if best is None or seen > best[0]:
             best = (seen, cam_pose, info)
@@ -223,19 +239,29 @@ def _mounted_camera(camera_to_world: np.ndarray, target: np.ndarray) -> tuple[np
 def _layout(fam_name: str, seed: int, cam: CameraModel, renderer: Renderer, model: NoiseModel, *,
             distance: float | None, elevation_deg: float | None,
             azimuth_deg: float | None, gap: float | None, clutter: int | None,
-            motion: dict | None = None, camera_to_world: np.ndarray | None = None) -> _Layout:
+            motion: dict | None = None, camera_to_world: np.ndarray | None = None,
+            profile: str | SceneProfile | None = None) -> _Layout:
     fam = family_spec(fam_name)
+    prof = scene_profile(profile)
     if gap is not None and not (0.0 <= gap <= 0.05):
         raise InputError(f"gap {gap} m is outside 0-0.05 m")
     if clutter is not None and not (0 <= clutter <= 3):
         raise InputError(f"clutter count {clutter} is outside 0-3")
-    workpiece = fam.build(_rng(seed, fam_name, _STREAM_WORKPIECE), gap=gap)
+    wp_rng = _rng(seed, fam_name, _STREAM_WORKPIECE)
+    workpiece = fam.build(wp_rng, gap=gap, ranges=prof.cylinder) if fam.cylinder else fam.build(wp_rng, gap=gap)
     rng = _rng(seed, fam_name, _STREAM_LAYOUT)
-    static, table_xy = _room_and_table(rng)
+    static, table_xy = _room_and_table(rng, prof)
     radius = float(np.sqrt(rng.uniform(0, 1))) * 0.10
     ang = float(rng.uniform(0, 2 * np.pi))
     centre_xy = radius * np.array([np.cos(ang), np.sin(ang)])
     yaw0 = float(rng.uniform(0, 2 * np.pi))
+    if prof.anywhere_on_table:  # a table edge and the floor past it come into view
+        lo, hi = workpiece.footprint()
+        reach = 0.5 * float(np.hypot(*(hi - lo))) + prof.table_margin_m
+        if motion is not None:
+            reach += 0.5 * float(motion["span_m"])
+        half = np.maximum(table_xy / 2 - reach, 0.0)
+        centre_xy = rng.uniform(-half, half)
     albedo = float(rng.uniform(0.35, 0.6))
     albedo_a, albedo_b = albedo, float(np.clip(albedo + rng.uniform(-0.05, 0.05), 0.05, 1.0))
     mot = None
@@ -261,12 +287,12 @@ def _layout(fam_name: str, seed: int, cam: CameraModel, renderer: Renderer, mode
         cam_pose, cam_info = _mounted_camera(camera_to_world, target)
     else:
         cam_pose, cam_info = _aim_camera(_rng(seed, fam_name, _STREAM_CAMERA), target, cam, workpiece, poses[0],
-                                         renderer, model, distance, elevation_deg, azimuth_deg)
+                                         renderer, model, distance, elevation_deg, azimuth_deg, prof=prof)
     rng_c = _rng(seed, fam_name, _STREAM_CLUTTER)
-    n_clutter = int(rng_c.integers(0, 4)) if clutter is None else int(clutter)
+    n_clutter = int(rng_c.integers(prof.clutter[0], prof.clutter[1] + 1)) if clutter is None else int(clutter)
     static += _place_clutter(rng_c, n_clutter, workpiece, poses, table_xy, cam_info["azimuth_deg"], centre_xy)
     cam_info["clutter"] = sum(1 for m in static if m.label >= LABEL_CLUTTER)
-    return _Layout(workpiece, static, centre_xy, yaw0, cam_pose, cam_info, albedo_a, albedo_b, mot)
+    return _Layout(workpiece, static, centre_xy, yaw0, cam_pose, cam_info, albedo_a, albedo_b, mot, prof.name)
 
 
 # --------------------------------------------------------------------------- rendering
@@ -277,11 +303,13 @@ def _renderer(intrinsics: CameraIntrinsics, device: str) -> Renderer:
 
 
 def _resolve(camera: str, noise: str | NoiseModel | None, systematic: SystematicBias | bool | None,
-             device: str) -> tuple[CameraModel, NoiseModel, SystematicBias | None, Renderer]:
+             device: str, profile: str | SceneProfile | None = None
+             ) -> tuple[CameraModel, NoiseModel, SystematicBias | None, Renderer]:
     from weldseam.kernels.device import resolve_device
 
     cam = camera_model(camera)
-    model = noise_model(cam.noise if noise is None else noise)
+    default = scene_profile(profile).noise.get(cam.noise, cam.noise)
+    model = noise_model(default if noise is None else noise)
     if systematic is True:
         systematic = SystematicBias()
     elif systematic is False:
@@ -353,7 +381,7 @@ def _truth(layout: _Layout, meshes: list[SceneMesh], renderer: Renderer, t: floa
         seams=seams, labels_file=labels_file, stamp_ns=int(stamp_ns), seq=int(seq),
         workpiece_to_world=pose, systematic=None if systematic is None else systematic.to_dict(),
         noise_params=_params(model), camera_pose=dict(layout.camera_pose), family_params=dict(wpc.params),
-        description=family_spec(family).description)
+        description=family_spec(family).description, profile=layout.profile)
 
 
 def _params(model: NoiseModel) -> dict:
@@ -381,7 +409,7 @@ def render_scene(family: str, seed: int = 0, camera: str = "kinect_v2", noise: s
                  distance: float | None = None, elevation_deg: float | None = None,
                  azimuth_deg: float | None = None, gap: float | None = None, clutter: int | None = None,
                  device: str = "cpu", systematic: SystematicBias | bool | None = None,
-                 camera_to_world: np.ndarray | None = None) -> SimScene:
+                 camera_to_world: np.ndarray | None = None, profile: str | None = None) -> SimScene:
     """Render one seeded scene of ``family`` as ``camera`` sees it, with sensor ``noise``.
 
     ``noise`` defaults to the camera's own model (``tof`` for kinect_v2,
@@ -390,11 +418,14 @@ def render_scene(family: str, seed: int = 0, camera: str = "kinect_v2", noise: s
     centre), ``elevation_deg``, ``azimuth_deg``, ``gap`` (m) and ``clutter``
     (0-3 objects) override the values drawn from the seed. ``camera_to_world``
     (4 x 4) mounts the camera there instead (a cell's fixed, calibrated camera):
-    no pose is drawn and nothing checks that it sees the seam.
+    no pose is drawn and nothing checks that it sees the seam. ``profile``
+    (``classic``, the default, or ``wide``) picks the ranges the draws come
+    from and the camera's default noise model (:mod:`weldseam.sim._profiles`).
     """
-    cam, model, systematic, renderer = _resolve(camera, noise, systematic, device)
+    cam, model, systematic, renderer = _resolve(camera, noise, systematic, device, profile)
     layout = _layout(family, seed, cam, renderer, model, distance=distance, elevation_deg=elevation_deg,
-                     azimuth_deg=azimuth_deg, gap=gap, clutter=clutter, camera_to_world=camera_to_world)
+                     azimuth_deg=azimuth_deg, gap=gap, clutter=clutter, camera_to_world=camera_to_world,
+                     profile=profile)
     return _scene(layout, renderer, 0.0, _rng(seed, family, _STREAM_NOISE), family=family, seed=seed,
                   camera=cam.name, model=model, systematic=systematic, stamp_ns=0, seq=0,
                   labels_file="scene.labels.png")
@@ -407,7 +438,7 @@ def render_sequence(family: str, seed: int = 0, n_frames: int | None = 30, fps: 
                     gap: float | None = None, clutter: int | None = None, device: str = "cpu",
                     systematic: SystematicBias | bool | None = None, direction_deg: float | None = None,
                     span_m: float = 0.2, start_stamp_ns: int = 0, camera_to_world: np.ndarray | None = None,
-                    clock: Callable[[], float] | None = None) -> Iterator[SimScene]:
+                    clock: Callable[[], float] | None = None, profile: str | None = None) -> Iterator[SimScene]:
     """Frames of a workpiece moving on the table, seen by a fixed camera.
 
     The workpiece slides at ``speed_mm_s`` along ``direction_deg`` (drawn from
@@ -421,6 +452,7 @@ def render_sequence(family: str, seed: int = 0, n_frames: int | None = 30, fps: 
     frame, called just before it is rendered (e.g. wall time since start, so
     that a slow renderer skips ahead instead of slowing the workpiece down);
     the frame is stamped ``start_stamp_ns + t`` and ``seq`` still counts frames.
+    ``profile`` as in :func:`render_scene`.
     """
     if fps <= 0:
         raise InputError(f"fps {fps} must be positive")
@@ -428,7 +460,7 @@ def render_sequence(family: str, seed: int = 0, n_frames: int | None = 30, fps: 
         raise InputError(f"frame count {n_frames} must not be negative")
     if not (0 <= speed_mm_s <= 1000):
         raise InputError(f"speed {speed_mm_s} mm/s is outside 0-1000 mm/s")
-    cam, model, systematic, renderer = _resolve(camera, noise, systematic, device)
+    cam, model, systematic, renderer = _resolve(camera, noise, systematic, device, profile)
     speed = speed_mm_s / 1000.0
     duration = None if n_frames is None else n_frames / fps
     layout = _layout(family, seed, cam, renderer, model, distance=distance, elevation_deg=elevation_deg,
@@ -436,7 +468,7 @@ def render_sequence(family: str, seed: int = 0, n_frames: int | None = 30, fps: 
                      motion={"speed_m_s": speed, "angular_speed_rad_s": np.deg2rad(angular_speed_deg_s),
                              "direction_deg": direction_deg, "span_m": span_m,
                              "path_m": None if duration is None else speed * duration, "duration_s": duration},
-                     camera_to_world=camera_to_world)
+                     camera_to_world=camera_to_world, profile=profile)
     i = 0
     while n_frames is None or i < n_frames:
         t = i / fps if clock is None else float(clock())

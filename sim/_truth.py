@@ -8,7 +8,7 @@ z forward), metres. JSON schema (keys beyond these may be added)::
      "camera_to_world": 4x4, "pixel_footprint_m",
      "seams": [{"centerline", "visible", "torch_dir", "edge_a", "edge_b", "gap_m", "closed"}],
      "labels_file", "label_names", "stamp_ns", "seq", "workpiece_to_world",
-     "systematic", "noise_params", "camera_pose", "family_params", "description"}
+     "systematic", "noise_params", "camera_pose", "family_params", "description", "profile"}
 """
 
 from __future__ import annotations
@@ -76,6 +76,7 @@ class GroundTruth:
     camera_pose: dict = field(default_factory=dict)
     family_params: dict = field(default_factory=dict)
     description: str = ""
+    profile: str = "classic"          # scene profile the draws came from (weldseam.sim._profiles)
     labels: np.ndarray | None = None  # H x W uint8 when loaded beside its PNG; not in the JSON
 
     # ------------------------------------------------------------------ convenience
@@ -97,7 +98,7 @@ class GroundTruth:
             "stamp_ns": int(self.stamp_ns), "seq": int(self.seq),
             "workpiece_to_world": np.asarray(self.workpiece_to_world, dtype=float).tolist(),
             "systematic": self.systematic, "noise_params": self.noise_params, "camera_pose": self.camera_pose,
-            "family_params": self.family_params, "description": self.description,
+            "family_params": self.family_params, "description": self.description, "profile": self.profile,
         }
 
     @classmethod
@@ -115,7 +116,7 @@ class GroundTruth:
                 workpiece_to_world=np.asarray(d.get("workpiece_to_world", np.eye(4)), dtype=np.float64).reshape(4, 4),
                 systematic=d.get("systematic"), noise_params=dict(d.get("noise_params") or {}),
                 camera_pose=dict(d.get("camera_pose") or {}), family_params=dict(d.get("family_params") or {}),
-                description=str(d.get("description", "")))
+                description=str(d.get("description", "")), profile=str(d.get("profile", "classic")))
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"not a weldseam ground-truth file ({type(exc).__name__}: {exc})", path) from None
 

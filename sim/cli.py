@@ -95,6 +95,9 @@ def _common(p: argparse.ArgumentParser, out_help: str = "output cloud, *.pcd") -
     p.add_argument("--systematic", action="store_true",
                    help="add the default systematic depth bias (range- and corner-dependent)")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
+    p.add_argument("--profile", default="classic", metavar="NAME",
+                   help="scene profile: classic (default) or wide (as wide as real cells: camera 0.6-1.2 m, "
+                        "floor and walls in view, multipath and filtered stereo; see `weldseam sim list`)")
 
 
 def _names(args) -> None:
@@ -102,8 +105,11 @@ def _names(args) -> None:
     from weldseam.sim._families import family
     from weldseam.sim._noise import noise_model
 
+    from weldseam.sim._profiles import profile
+
     family(args.family)
     camera(args.camera)
+    profile(args.profile)
     if args.noise is not None:
         noise_model(args.noise)
 
@@ -111,7 +117,7 @@ def _names(args) -> None:
 def _kw(args) -> dict:
     return dict(camera=args.camera, noise=args.noise, distance=args.distance, elevation_deg=args.elevation,
                 azimuth_deg=args.azimuth, gap=args.gap, clutter=args.clutter, device=args.device,
-                systematic=bool(args.systematic))
+                systematic=bool(args.systematic), profile=args.profile)
 
 
 def _scene(args) -> int:
@@ -237,4 +243,9 @@ def _list(args) -> int:
     print("noise models:")
     for name, text in NOISE_DESCRIPTIONS.items():
         print(f"  {name:16s} {text}")
+    from weldseam.sim._profiles import PROFILES
+
+    print("scene profiles:")
+    for name, prof in PROFILES.items():
+        print(f"  {name:16s} {prof.description}")
     return 0
