@@ -44,6 +44,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--camera", default="kinect_v2", help="simulated camera (default kinect_v2)")
     e.add_argument("--noise", default=None, help="noise model (default: the camera's)")
     e.add_argument("--distance", type=float, default=None, help="camera distance in m (default: random)")
+    e.add_argument("--profile", default="wide", metavar="NAME",
+                   help="scene profile of the frames: wide (default; as wide as real cells, docs/sim.md) or "
+                        "classic (the distribution the pipeline was developed on)")
+    e.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="worker processes sharing the scenes (default 1; the figures do not depend on it)")
     e.add_argument("--params", metavar="PARAMS.toml", help="override pipeline parameters")
     e.add_argument("--input", choices=("frame", "scan"), default="frame",
                    help="frame: one organized camera frame per scene (default); scan: a merged unorganized "
@@ -117,7 +122,7 @@ def run_eval(args: argparse.Namespace) -> int:
     from weldseam.errors import UsageError
     from weldseam.fileio import write_json_atomic
     from weldseam.seam import load_params
-    from weldseam.seam.evaluate import evaluate, format_failures, format_table, stderr_progress
+    from weldseam.seam.evaluate import evaluate, format_failures, format_table, stderr_progress, totals
     from weldseam.sim import FAMILIES, GROUPS
 
     names: list[str] = []
@@ -133,8 +138,16 @@ def run_eval(args: argparse.Namespace) -> int:
                              f"families: {', '.join(FAMILIES)})")
     if args.count < 1:
         raise UsageError("--count must be >= 1")
+    if args.jobs < 1:
+        raise UsageError("--jobs must be >= 1")
+    from weldseam.sim._cameras import camera
+    from weldseam.sim._profiles import profile
+
+    camera(args.camera)
+    profile(args.profile)
     params = load_params(args.params)
     kw = {"distance": args.distance} if args.distance else {}
+    kw["profile"] = args.profile
     scan = None
     if args.input == "scan":
         if args.views < 1:
@@ -145,15 +158,26 @@ def run_eval(args: argparse.Namespace) -> int:
         if args.distance:
             scan["height"] = args.distance
         kw = {}
+    import time
+
+    t0 = time.perf_counter()
     rows = evaluate(dict.fromkeys(names), args.count, args.seed, args.camera, args.noise, params=params,
-                    device=args.device, progress=stderr_progress, input=args.input, scan=scan, **kw)
+                    device=args.device, progress=stderr_progress, input=args.input, scan=scan, jobs=args.jobs,
+                    **kw)
+    wall_s = time.perf_counter() - t0
     if sys.stderr.isatty():
         sys.stderr.write("\r\033[K")
     print(format_table(rows))
+    t = totals(rows)
+    print(f"{t['scenes']} scenes: {t['ok']} ok, {t['failures']} without a seam, {t['confident_wrong']} confident "
+          f"wrong (ok with path RMS > {t['wrong_path_rms_mm']:g} mm); {wall_s:.0f} s wall with --jobs {args.jobs}")
     failed = format_failures(rows)
     if failed:
         print(failed)
     if args.json:
         write_json_atomic(args.json, {"camera": args.camera, "noise": args.noise, "count": args.count,
-                                      "seed": args.seed, "input": args.input, "scan": scan, "families": rows})
+                                      "seed": args.seed, "input": args.input, "scan": scan,
+                                      "profile": args.profile if args.input == "frame" else None,
+                                      "jobs": args.jobs, "wall_s": round(wall_s, 1), "families": rows,
+                                      "totals": totals(rows)})
     return 0

@@ -7,15 +7,20 @@ RMS pools every path sample of every scene; max is the worst sample.
 A scene *fails* when the pipeline gives no seam (``failures`` counts these) or
 gives a *confident wrong* seam: status ``ok`` with a path RMS above
 ``WRONG_PATH_RMS_MM`` (a robot would weld the wrong place; ``confident_wrong``).
-Every failed scene is listed in the row's ``failed_scenes`` (family, seed,
-status, reason, path RMS, coverage, confidence), so a bad figure can be traced to
-the scene that caused it and re-run with ``weldseam sim scene``.
+Every failed scene is listed in the row's ``failed_scenes`` (id, family, seed,
+camera, profile, status, reason, path RMS, coverage, confidence), so a bad figure
+can be traced to the scene that caused it and re-run with ``weldseam sim scene``
+(the id is ``family/camera/profile/seed``).
+
+Scenes are independent: ``jobs`` > 1 spreads them over that many worker
+processes (each with its own extractor); the figures do not depend on it.
 """
 
 from __future__ import annotations
 
 import math
 import sys
+import os
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable
 
@@ -45,33 +50,39 @@ class FamilyScore:
     confident_wrong: int = 0
     failed_scenes: list[dict[str, Any]] = field(default_factory=list)
 
-    def add(self, result, truth, focal: float, footprint: float | None = None, seed: int | None = None) -> None:
+    def add(self, result, truth, focal: float, footprint: float | None = None, seed: int | None = None,
+            camera: str | None = None, profile: str | None = None) -> None:
+        self.add_record(scene_record(result, truth, focal, footprint, seed, camera, profile))
+
+    def add_record(self, rec: dict[str, Any]) -> None:
+        """Fold in one scene's :func:`scene_record`."""
         self.scenes += 1
-        self.ms.append(result.timings_ms.get("total", float("nan")))
-        if not result.ok:
+        self.ms.append(rec["ms"])
+        ok = rec["ok"]
+        if not ok:
             self.failures += 1
-            self.reasons.append(result.reason)
-        s = score_seam(result.seam_points, result.path, truth, focal, footprint)
-        self.tp += s.tp
-        self.fp += s.fp
-        self.fn += s.fn
-        self.visible += s.n_visible
-        self.found += s.n_visible - s.fn
-        self.coverage.append(s.coverage)
-        if result.ok and len(result.path) and np.isfinite(s.path_rms_mm):
-            n = len(result.path)
-            self.path_sq += (s.path_rms_mm ** 2) * n
-            self.path_n += n
-            self.path_max_mm = max(self.path_max_mm, s.path_max_mm)
-        wrong = result.ok and not (s.path_rms_mm <= WRONG_PATH_RMS_MM)
+            self.reasons.append(rec["reason"])
+        self.tp += rec["tp"]
+        self.fp += rec["fp"]
+        self.fn += rec["fn"]
+        self.visible += rec["n_visible"]
+        self.found += rec["n_visible"] - rec["fn"]
+        self.coverage.append(rec["coverage"])
+        rms = rec["path_rms_mm"]
+        if ok and rec["path_n"] and np.isfinite(rms):
+            self.path_sq += (rms ** 2) * rec["path_n"]
+            self.path_n += rec["path_n"]
+            self.path_max_mm = max(self.path_max_mm, rec["path_max_mm"])
+        wrong = ok and not (rms <= WRONG_PATH_RMS_MM)
         self.confident_wrong += int(wrong)
-        if wrong or not result.ok:
-            rms = s.path_rms_mm if result.ok and np.isfinite(s.path_rms_mm) else None
+        if wrong or not ok:
+            seed, camera, profile = rec.get("seed"), rec.get("camera"), rec.get("profile")
             self.failed_scenes.append({
-                "family": self.family, "seed": seed, "status": result.status,
-                "reason": result.reason if not result.ok else f"path RMS above {WRONG_PATH_RMS_MM:g} mm",
-                "path_rms_mm": None if rms is None else round(rms, 2), "coverage": round(s.coverage, 3),
-                "confidence": round(float(getattr(result, "confidence", 0.0)), 3)})
+                "id": "/".join(str(x) for x in (self.family, camera, profile, seed) if x is not None), "family": self.family, "seed": seed,
+                "camera": camera, "profile": profile, "status": rec["status"],
+                "reason": rec["reason"] if not ok else f"path RMS above {WRONG_PATH_RMS_MM:g} mm",
+                "path_rms_mm": round(rms, 2) if ok and np.isfinite(rms) else None,
+                "coverage": round(rec["coverage"], 3), "confidence": round(rec["confidence"], 3)})
 
     def row(self) -> dict[str, Any]:
         pred = self.tp + self.fp
@@ -92,34 +103,86 @@ class FamilyScore:
         }
 
 
-def evaluate(families: Iterable[str], count: int, seed: int, camera: str, noise: str | None,
-             params=None, device: str = "cpu", progress: Callable[[str], None] | None = None,
-             input: str = "frame", scan: dict[str, Any] | None = None, **scene_kw: Any) -> list[dict[str, Any]]:
-    """Score the pipeline per family. ``input``: ``frame`` (one organized camera frame per scene, as
-    :func:`weldseam.sim.render_scene` gives) or ``scan`` (a merged, unorganized world-frame scan per
-    scene, :func:`weldseam.sim.render_scan` with the ``scan`` keywords: views, voxel, crop, ...)."""
+def scene_record(result, truth, focal: float, footprint: float | None = None, seed: int | None = None,
+                 camera: str | None = None, profile: str | None = None) -> dict[str, Any]:
+    """One scene's figures (plain numbers: they cross process boundaries)."""
+    s = score_seam(result.seam_points, result.path, truth, focal, footprint)
+    return {"seed": seed, "camera": camera, "profile": profile, "ok": bool(result.ok), "status": result.status,
+            "reason": result.reason, "confidence": float(getattr(result, "confidence", 0.0)),
+            "ms": float(result.timings_ms.get("total", float("nan"))), "tp": int(s.tp), "fp": int(s.fp),
+            "fn": int(s.fn), "n_visible": int(s.n_visible), "coverage": float(s.coverage),
+            "path_rms_mm": float(s.path_rms_mm), "path_max_mm": float(s.path_max_mm),
+            "path_n": int(len(result.path)) if result.ok else 0}
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _score_scene(task: tuple) -> tuple[str, int, dict[str, Any]]:
+    """Render and score one scene (in this process or a worker's); the extractor is kept per process."""
     from weldseam.cloud import Frame
-    from weldseam.seam.pipeline import SeamExtractor
     from weldseam.sim import render_scan, render_scene
 
-    extractor = SeamExtractor(params, device=device)
+    family, seed, camera, noise, params, device, input, scan, scene_kw = task
+    key = (repr(params), device)
+    if _WORKER.get("key") != key:
+        from weldseam.seam.pipeline import SeamExtractor
+
+        _WORKER.update(key=key, extractor=SeamExtractor(params, device=device))
+    extractor = _WORKER["extractor"]
+    profile = scene_kw.get("profile") or "classic"
+    if input == "scan":
+        sc = render_scan(family, seed=seed, camera=camera, noise=noise, **(scan or {}))
+        result = extractor(Frame(points=sc.points, frame_id="world"))
+        # Scored as a frame is: the tolerance grows with the sensor's pixel at its working height.
+        rec = scene_record(result, sc.truth, 1.0, sc.truth.pixel_footprint_m, seed, camera, "classic")
+    else:
+        scene = render_scene(family, seed=seed, camera=camera, noise=noise, **scene_kw)
+        frame = scene.frame
+        result = extractor(frame)
+        rec = scene_record(result, scene.truth, 0.5 * (frame.intrinsics.fx + frame.intrinsics.fy), None, seed,
+                           camera, profile)
+    return family, seed, rec
+
+
+def _worker_init() -> None:
+    # one thread of BLAS and of Warp's host work per worker: the workers are the parallelism
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def evaluate(families: Iterable[str], count: int, seed: int, camera: str, noise: str | None,
+             params=None, device: str = "cpu", progress: Callable[[str], None] | None = None,
+             input: str = "frame", scan: dict[str, Any] | None = None, jobs: int = 1,
+             **scene_kw: Any) -> list[dict[str, Any]]:
+    """Score the pipeline per family. ``input``: ``frame`` (one organized camera frame per scene, as
+    :func:`weldseam.sim.render_scene` gives, with ``scene_kw`` such as ``profile="wide"``) or ``scan``
+    (a merged, unorganized world-frame scan per scene, :func:`weldseam.sim.render_scan` with the
+    ``scan`` keywords: views, voxel, crop, ...). ``jobs`` worker processes share the scenes."""
+    families = list(families)
+    tasks = [(family, seed + k, camera, noise, params, device, input, scan, scene_kw)
+             for family in families for k in range(count)]
+    records: dict[str, dict[int, dict]] = {f: {} for f in families}
+
+    def done(family: str, s: int, rec: dict) -> None:
+        records[family][s] = rec
+        if progress:
+            n = sum(len(r) for r in records.values())
+            progress(f"{n}/{len(tasks)} {family} seed {s}: {rec['status']} {rec['reason'] or ''}".rstrip())
+
+    if jobs <= 1 or device != "cpu":
+        for task in tasks:
+            done(*_score_scene(task))
+    else:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(min(jobs, len(tasks)), initializer=_worker_init) as pool:
+            for out in pool.imap_unordered(_score_scene, tasks):
+                done(*out)
     rows = []
-    for family in families:
+    for family in families:  # in seed order, whatever order the workers finished in
         fs = FamilyScore(family)
-        for k in range(count):
-            if input == "scan":
-                sc = render_scan(family, seed=seed + k, camera=camera, noise=noise, **(scan or {}))
-                result = extractor(Frame(points=sc.points, frame_id="world"))
-                # Scored as a frame is: the tolerance grows with the sensor's pixel at its working height.
-                fs.add(result, sc.truth, 1.0, footprint=sc.truth.pixel_footprint_m, seed=seed + k)
-            else:
-                scene = render_scene(family, seed=seed + k, camera=camera, noise=noise, **scene_kw)
-                frame = scene.frame
-                focal = 0.5 * (frame.intrinsics.fx + frame.intrinsics.fy)
-                result = extractor(frame)
-                fs.add(result, scene.truth, focal, seed=seed + k)
-            if progress:
-                progress(f"{family} {k + 1}/{count}: {result.status} {result.reason}".rstrip())
+        for s in sorted(records[family]):
+            fs.add_record(records[family][s])
         rows.append(fs.row())
     return rows
 
@@ -151,10 +214,20 @@ def format_failures(rows: list[dict[str, Any]]) -> str:
     for r in rows:
         for f in r.get("failed_scenes", []):
             rms = "-" if f["path_rms_mm"] is None else f"{f['path_rms_mm']:.1f} mm"
-            lines.append(f"  {f['family']:<16} seed {f['seed']!s:>5}  {f['status']:<8} rms {rms:>9}  "
+            where = "/".join(str(f[k]) for k in ("camera", "profile") if f.get(k) is not None)
+            lines.append(f"  {f['family']:<16} seed {f['seed']!s:>5}  {where:<15} {f['status']:<8} rms {rms:>9}  "
                          f"cover {f['coverage']:.2f}  conf {f['confidence']:.2f}  {f['reason']}")
     return ("failed scenes (no seam, or ok with path RMS > "
             f"{WRONG_PATH_RMS_MM:g} mm):\n" + "\n".join(lines)) if lines else ""
+
+
+def totals(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Scene counts over all rows: scenes, ok, without a seam, confident wrong."""
+    scenes = sum(r["scenes"] for r in rows)
+    failures = sum(r["failures"] for r in rows)
+    return {"scenes": scenes, "ok": scenes - failures, "failures": failures,
+            "confident_wrong": sum(r.get("confident_wrong", 0) for r in rows),
+            "wrong_path_rms_mm": WRONG_PATH_RMS_MM}
 
 
 def _f(v, digits: int = 2) -> str:
