@@ -134,7 +134,7 @@ class ToFNoise:
     quantization_m: float = 0.001      # the depth stream is whole millimetres
     mpi_gain: float = 0.0              # multipath interference: 0 off, 1 Lambertian second bounce
     mpi_radius_m: float = 0.05         # surfaces farther than this from a pixel do not feed it
-    mpi_samples: int = 6               # image samples per half-side of the window
+    mpi_samples: int = 4               # image samples per half-side of the window (9 x 9)
     mpi_frequency_hz: float = 80e6     # modulation frequency (Kinect v2's highest of three)
 
 
