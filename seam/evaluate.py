@@ -145,11 +145,6 @@ def _score_scene(task: tuple) -> tuple[str, int, dict[str, Any]]:
     return family, seed, rec
 
 
-def _worker_init() -> None:
-    # one thread of BLAS and of Warp's host work per worker: the workers are the parallelism
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-
 def evaluate(families: Iterable[str], count: int, seed: int, camera: str, noise: str | None,
              params=None, device: str = "cpu", progress: Callable[[str], None] | None = None,
              input: str = "frame", scan: dict[str, Any] | None = None, jobs: int = 1,
@@ -175,7 +170,7 @@ def evaluate(families: Iterable[str], count: int, seed: int, camera: str, noise:
     else:
         import multiprocessing as mp
 
-        with mp.get_context("spawn").Pool(min(jobs, len(tasks)), initializer=_worker_init) as pool:
+        with mp.get_context("spawn").Pool(min(jobs, len(tasks))) as pool:
             for out in pool.imap_unordered(_score_scene, tasks):
                 done(*out)
     rows = []
