@@ -747,7 +747,8 @@ def extract_support_plane(points: np.ndarray, options: ScanOptions, params, devi
     best.debug.pop("seam_index", None)
     out = ScanResult(best.status, best.reason, seam_points=best.seam_points, seam_side=best.seam_side,
                      path=best.path, torch_dir=best.torch_dir, length_m=best.length_m, gap_m=best.gap_m,
-                     joint=best.joint, timings_ms=timer.total(), debug=best.debug, view=view_info,
+                     joint=best.joint, confidence=best.confidence, timings_ms=timer.total(), debug=best.debug,
+                     view=view_info,
                      workpieces=workpieces, **meta)
     # The result is in the scan's own frame (a robot base, a world), not a camera's.
     out.frame_id = "virtual_camera" if options.output_frame == "camera" else "world"

@@ -117,8 +117,8 @@ def _sensor_view(frame: Frame, pts: np.ndarray, camera_to_input: np.ndarray, kin
     view |= {"intrinsics": intr.to_dict(), "pixel_m": round(float(spacing), 6)}
     out = ScanResult(result.status, result.reason, seam_points=result.seam_points, seam_side=result.seam_side,
                      path=result.path, torch_dir=result.torch_dir, length_m=result.length_m, gap_m=result.gap_m,
-                     joint=result.joint, timings_ms=timer.total() | {f"organized.{k}": v for k, v in
-                                                                     result.timings_ms.items()},
+                     joint=result.joint, confidence=result.confidence,
+                     timings_ms=timer.total() | {f"organized.{k}": v for k, v in result.timings_ms.items()},
                      debug=result.debug | {"virtual_intrinsics": intr.to_dict()}, view=view, **meta)
     if options.output_frame == "camera":
         out.frame_id = "virtual_camera"

@@ -118,6 +118,8 @@ def test_extract_finds_the_seam_of_a_merged_scan_with_extra_pcd_fields(plates_sc
     r = extract(cloud, tmp_path)
     assert r["status"] == "ok", r.get("reason")
     assert r["frame_id"] == "world" and r["view"]["kind"] == "support_plane"
+    # The view's own confidence comes through (as a camera frame's result does).
+    assert 0.4 <= r["confidence"] <= 1.0
     assert np.degrees(np.arccos(np.clip(np.asarray(r["view"]["up"]) @ [0, 0, 1], -1, 1))) < 2.0
     assert_seam_matches(np.asarray(r["path"]), plates_scan.truth)
     # Seam points are points of the scan, never invented ones (ascii keeps 6 decimals).
@@ -231,7 +233,7 @@ def test_a_pcd_viewpoint_puts_the_virtual_camera_at_the_sensor(tmp_path):
                           viewpoint=f"{t[0]:.9f} {t[1]:.9f} {t[2]:.9f} {w:.12f} {x:.12f} {y:.12f} {z:.12f}")
     r = extract(cloud, tmp_path)
     assert r["status"] == "ok", r.get("reason")
-    assert r["view"]["kind"] == "sensor"
+    assert r["view"]["kind"] == "sensor" and r["confidence"] >= 0.4
     np.testing.assert_allclose(np.asarray(r["view"]["camera_to_input"]), pose, atol=1e-5)
     line = np.concatenate([s.centerline for s in scene.truth.seams]) @ pose[:3, :3].T + pose[:3, 3]
     assert np.median(cKDTree(line).query(np.asarray(r["path"]))[0]) < 0.004
