@@ -87,11 +87,13 @@ def plane_height_params(table) -> PlaneHeightParams:
 
 
 def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | None,
-                 plane_height: PlaneHeight) -> Support | None:
+                 plane_height: PlaneHeight, prior: np.ndarray | None = None) -> Support | None:
     """Fit the table plane of an organized cloud ``points (H, W, 3)``; None if there is none.
 
     ``plane_height`` (its thresholds from ``params.table``) classifies the pixels by their
-    height above the plane found."""
+    height above the plane found. ``prior`` (a, b, c, d), when the caller knows the table
+    already (a scan's virtual view is built over it), replaces the RANSAC search; the
+    least-squares refits and the noise estimate run as on any frame."""
     # The table dominates the IMAGE, not 3-D space (a far floor has more square metres
     # in view): RANSAC runs on a uniform pixel subsample, not on voxels.
     step = max(1, int(np.sqrt(valid.size / 20000)))
@@ -101,8 +103,13 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
     coarse = sub if len(sub) >= 500 else points[valid]
     zmed = float(np.median(coarse[:, 2]))
     thr0 = params.table.distance_threshold or max(0.004, 0.008 * zmed)
-    plane = _support_plane(coarse, thr0, params.table.max_iterations, device, params.table.rival_angle,
-                           params.table.rival_fraction)
+    if prior is not None:
+        plane = np.asarray(prior, dtype=np.float64)
+        plane = plane / np.linalg.norm(plane[:3])
+        plane = -plane if plane[3] < 0 else plane
+    else:
+        plane = _support_plane(coarse, thr0, params.table.max_iterations, device, params.table.rival_angle,
+                               params.table.rival_fraction)
     if plane is None:
         return None
     # The refits and the noise estimate need tens of thousands of points, not all of them.

@@ -175,7 +175,8 @@ class SeamExtractor:
         timer.lap("flying_pixels")
 
         # Branch 1: the table and what stands on it.
-        support = find_support(points, valid, p, self.device, self._plane_height)
+        support = find_support(points, valid, p, self.device, self._plane_height,
+                               prior=frame.meta.get("support_plane"))
         timer.lap("support_plane")
         if support is None:
             return fail("no support plane (table) in view")
@@ -210,7 +211,7 @@ class SeamExtractor:
         dbg["parts"] = [roi.to_frame(pt.pixels) for pt in work.parts]
         dbg["barrier"] = roi.paste(work.barrier) if work.barrier is not None else None
         if len(work.parts) < 2:
-            if not work.objects:
+            if not work.objects or not frame.meta.get("contact", True):
                 return fail(work.reason or "one part only")
             return self._contact(points, work, nres.normals, support.noise_k, focal, timer, meta, dbg, fail)
         return self._interface(work, nres.normals, focal, timer, meta, dbg, fail, points, valid, support.noise_k)

@@ -300,3 +300,32 @@ def test_scan_line_stripes_do_not_cut_the_part_into_strips(tmp_path):
     assert r["status"] == "ok", r.get("reason")
     assert r["view"]["pixel_m"] > 0.5 * period   # the pixel grew towards the line spacing
     assert_seam_matches(np.asarray(r["path"]), scan.truth)
+
+
+def test_side_views_only_where_the_seam_goes_on_over_a_flank(plates_scan):
+    """A plate joint ends level at the plates' edges: it is seen from above only. A cut cylinder's
+    seam runs down its flanks: the views from either side add the seam points there."""
+    from weldseam.cloud import Frame
+    from weldseam.seam import SeamExtractor
+    from weldseam.sim import render_scan
+
+    extractor = SeamExtractor()
+    plates = extractor(Frame(points=plates_scan.points))
+    assert plates.ok and plates.to_json()["view"]["views_fused"] == [0.0]
+    assert_seam_matches(plates.path, plates_scan.truth)
+
+    pipe = render_scan("paper_straight", seed=2, **SMALL_SCAN)
+    looped = extractor(Frame(points=pipe.points))
+    assert looped.ok and len(looped.to_json()["view"]["views_fused"]) >= 2
+    from_above = extractor(Frame(points=pipe.points, meta={"scan": {"side_views": False}}))
+    # The flanks: visible true seam samples 2 cm or more below the top of the cylinder.
+    line = truth_samples(pipe.truth)
+    flank = line[line[:, 2] < line[:, 2].max() - 0.02]
+    assert len(flank) > 10
+    tol = pipe.truth.gap_m / 2 + 0.003  # seam points lie on the rims, half the gap off the centre line
+
+    def found(result) -> float:
+        d, _ = cKDTree(result.seam_points).query(flank)
+        return float((d < tol).mean())
+
+    assert found(looped) >= 0.6 and found(looped) > found(from_above) + 0.2
