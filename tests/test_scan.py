@@ -80,6 +80,18 @@ def write_binary_ply(path, points: np.ndarray) -> None:
         f.write(header.encode() + table.tobytes())
 
 
+def write_ascii_ply(path, points: np.ndarray) -> None:
+    """An ASCII PLY as mesh tools export a point cloud: double xyz, uchar colour, an empty face element."""
+    n = len(points)
+    header = (f"ply\nformat ascii 1.0\ncomment exported point cloud\nelement vertex {n}\n"
+              "property double x\nproperty double y\nproperty double z\n"
+              "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+              "element face 0\nproperty list uchar int vertex_indices\nend_header\n")
+    rows = "\n".join(f"{p[0]:.6f} {p[1]:.6f} {p[2]:.6f} 200 120 40" for p in points)
+    with open(path, "w") as f:
+        f.write(header + rows + "\n")
+
+
 def extract(cloud, tmp_path, *options) -> dict:
     out = tmp_path / "result.json"
     assert main(["extract", str(cloud), "--out", str(out), *options]) == 0
@@ -140,6 +152,16 @@ def test_extract_reads_a_ply_scan_and_returns_the_camera_frame_on_request(plates
     np.testing.assert_allclose(back, np.asarray(world["path"]), atol=1e-4)
     # In the virtual camera's frame the workpiece lies ahead (z forward), about half a metre away.
     assert 0.2 < np.median(np.asarray(camera["path"])[:, 2]) < 1.0
+
+
+def test_extract_reads_an_ascii_ply_scan(plates_scan, tmp_path):
+    cloud = tmp_path / "scan_ascii.ply"
+    write_ascii_ply(cloud, plates_scan.points)
+    r = extract(cloud, tmp_path)
+    assert r["status"] == "ok" and r["view"]["kind"] == "support_plane" and r["frame_id"] == "world"
+    assert_seam_matches(np.asarray(r["path"]), plates_scan.truth)
+    d, _ = cKDTree(plates_scan.points).query(np.asarray(r["seam_points"]))
+    assert d.max() < 2e-6
 
 
 def test_a_tilted_robot_base_gives_the_table_normal_as_up(tmp_path):
