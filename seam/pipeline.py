@@ -130,7 +130,10 @@ class _Timer:
 class SeamExtractor:
     """``SeamExtractor(params=None, device=None)(frame) -> SeamResult``.
 
-    Keeps its kernels' device buffers between frames of the same size.
+    Keeps its kernels' device buffers between frames of the same size. Two optional
+    hints in ``frame.meta`` (a scan's virtual views pass them): ``support_plane``
+    (a, b, c, d in the frame's coordinates: the table is known, not searched for) and
+    ``contact`` (False: no contact line when no two parts face each other).
     """
 
     def __init__(self, params: SeamParams | None = None, device: str | None = "cpu"):
