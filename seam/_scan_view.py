@@ -49,14 +49,14 @@ from the cloud itself:
    workpiece is the one with the longest seam across a gap, else the longest
    contact line (a seam without a gap counts only on the largest candidate, as
    in the organized pipeline); every candidate is listed under ``workpieces``.
-6. **Side views.** When the seam seen from above climbs or falls at either end
-   by more than ``SIDE_TILT_DEG / 2`` (it goes on over a flank, as a loop seam
-   around a cylinder or sphere does), the chosen candidate is also seen from
-   ``SIDE_TILT_DEG`` to either side about its main axis; when no candidate
-   shows a seam from above, every candidate is. A seam that ends level (a
-   plate's edge) ends there for every view, and is seen from above only: each
-   view is one run of the organized pipeline, the bulk of a scan's time. The seam points of every view whose path meets the
-   chosen path (``AGREE_SAMPLES`` samples within ``AGREE_DISTANCE_M``) are
+6. **Side views.** The chosen candidate (every candidate, when none shows a
+   seam from above) is also seen from ``SIDE_TILT_DEG`` to either side about
+   its main axis, which sees the flanks of a loop seam (cylinders, spheres) a
+   view from above misses; on a plate joint the side views add rim points the
+   view from above sampled more sparsely (gating them off for seams that end
+   level cost plates 0.03-0.10 F1 on seeds 2000-2004, so they stay).
+   The seam points of every view whose path meets the chosen path
+   (``AGREE_SAMPLES`` samples within ``AGREE_DISTANCE_M``) are
    merged: near the chosen path only where they agree with it, beyond it only
    where the chosen view could not see (the flanks); the path is the chosen
    view's (preferring the view from above).
@@ -92,7 +92,6 @@ MIN_MARGIN_M = 0.04
 MAX_MARGIN_M = 0.25
 MAX_CANDIDATES = 4           # the workpiece and up to three clutter objects
 SIDE_TILT_DEG = 45.0         # side views of the chosen candidate, turned about its main axis
-END_LENGTH_M = 0.005         # the ends of a path whose surface decides whether side views are needed
 AGREE_SAMPLES = 10
 AGREE_DISTANCE_M = 0.005
 COVERED_M = 0.01             # a side view's seam point this near the chosen path must agree with it
@@ -642,32 +641,6 @@ def _consistent(other: SeamResult, chosen: SeamResult, view: VirtualView, device
     return near | (~np.isfinite(d) & hidden)
 
 
-def _ends_turn_away(result: SeamResult, up: np.ndarray) -> bool:
-    """The seam seen from above ends on a surface turned away from the view: over ``END_LENGTH_M`` at
-    either end the path climbs or falls by more than ``SIDE_TILT_DEG / 2`` against the support plane.
-
-    The surface holds the seam, so its normal leans from ``up`` at least as far as the seam's
-    tangent leans out of the plane: there a view tilted by ``SIDE_TILT_DEG`` sees the surface more
-    squarely than the view from above does and may see the seam go on (the flanks of a loop seam
-    around a cylinder or sphere). A seam that ends level ends there for every view (a plate's
-    edge): no side views. (The path, not the torch directions: those come from the rim's own
-    normals, which are often unknown right at the rim.)"""
-    path = result.path
-    if len(path) < 3:
-        return True
-    step = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(step)])
-    limit = np.sin(np.deg2rad(0.5 * SIDE_TILT_DEG))
-    reach = min(END_LENGTH_M, 0.5 * arc[-1])
-    i0 = int(np.searchsorted(arc, reach))
-    i1 = int(np.searchsorted(arc, arc[-1] - reach))
-    for chord in (path[min(i0, len(path) - 1)] - path[0], path[-1] - path[max(i1, 0)]):
-        length = float(np.linalg.norm(chord))
-        if length > 1e-9 and abs(float(chord @ up)) / length > limit:
-            return True
-    return False
-
-
 def _rank(result: SeamResult) -> tuple[int, float]:
     # A seam across a gap beats a contact line (the organized pipeline tries contact lines only
     # when no two parts face each other); then the longer seam.
@@ -735,11 +708,7 @@ def extract_support_plane(points: np.ndarray, options: ScanOptions, params, devi
         return t[2].ok and (t[0] == 0 or t[2].joint == "butt")
 
     found = [t for t in seen if usable(t)]
-    if found:
-        k_top, _, r_top, _ = max(found, key=lambda t: _rank(t[2]))
-        side_of = [k_top] if _ends_turn_away(r_top, plane.normal) else []
-    else:
-        side_of = [k for k, _ in top]
+    side_of = [max(found, key=lambda t: _rank(t[2]))[0]] if found else [k for k, _ in top]
     view_info["side_views_of"] = side_of
     if options.side_views and SIDE_TILT_DEG > 0:
         for k in side_of:

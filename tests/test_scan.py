@@ -324,18 +324,14 @@ def test_scan_line_stripes_do_not_cut_the_part_into_strips(tmp_path):
     assert_seam_matches(np.asarray(r["path"]), scan.truth)
 
 
-def test_side_views_only_where_the_seam_goes_on_over_a_flank(plates_scan):
-    """A plate joint ends level at the plates' edges: it is seen from above only. A cut cylinder's
-    seam runs down its flanks: the views from either side add the seam points there."""
+def test_side_views_find_the_flanks_of_a_loop_seam():
+    """A cut cylinder's seam runs down its flanks, which the view from above sees badly or not
+    at all: the views from either side add the seam points there."""
     from weldseam.cloud import Frame
     from weldseam.seam import SeamExtractor
     from weldseam.sim import render_scan
 
     extractor = SeamExtractor()
-    plates = extractor(Frame(points=plates_scan.points))
-    assert plates.ok and plates.to_json()["view"]["views_fused"] == [0.0]
-    assert_seam_matches(plates.path, plates_scan.truth)
-
     pipe = render_scan("paper_straight", seed=2, **SMALL_SCAN)
     looped = extractor(Frame(points=pipe.points))
     assert looped.ok and len(looped.to_json()["view"]["views_fused"]) >= 2
