@@ -40,7 +40,10 @@ from the cloud itself:
    missing scan line does not split a part; wider holes, and gaps whose sides
    differ in depth, stay open. Filled pixels own no input point and never
    become seam points.
-5. The organized pipeline (``SeamExtractor``) runs on each candidate's image;
+5. The organized pipeline (``SeamExtractor``) runs on each candidate's image,
+   told the support plane it was built over (no RANSAC search for it again)
+   and, beyond the largest candidate, not to look for contact lines (they would
+   not count there);
    seam points map back to the input points that own their pixels, the path
    and torch directions go back through the camera pose. The selected
    workpiece is the one with the longest seam across a gap, else the longest
@@ -49,8 +52,11 @@ from the cloud itself:
 6. **Side views.** The chosen candidate (every candidate, when none shows a
    seam from above) is also seen from ``SIDE_TILT_DEG`` to either side about
    its main axis, which sees the flanks of a loop seam (cylinders, spheres) a
-   view from above misses. The seam points of every view whose path meets the
-   chosen path (``AGREE_SAMPLES`` samples within ``AGREE_DISTANCE_M``) are
+   view from above misses; on a plate joint the side views add rim points the
+   view from above sampled more sparsely (gating them off for seams that end
+   level cost plates 0.03-0.10 F1 on seeds 2000-2004, so they stay).
+   The seam points of every view whose path meets the chosen path
+   (``AGREE_SAMPLES`` samples within ``AGREE_DISTANCE_M``) are
    merged: near the chosen path only where they agree with it, beyond it only
    where the chosen view could not see (the flanks); the path is the chosen
    view's (preferring the view from above).
@@ -572,8 +578,13 @@ def _to_camera(pose: np.ndarray, p: np.ndarray) -> np.ndarray:
     return (p - pose[:3, 3]) @ pose[:3, :3] if len(p) else np.zeros((0, 3))
 
 
-def _run(frame_points: np.ndarray, intr: CameraIntrinsics, meta, organized) -> SeamResult:
-    return organized(Frame(points=frame_points, intrinsics=intr, **meta))
+def _run(frame_points: np.ndarray, intr: CameraIntrinsics, meta, organized, plane: np.ndarray | None = None,
+         contact: bool = True) -> SeamResult:
+    """The organized pipeline on a virtual view: ``plane`` (camera frame) is the support plane it was
+    built over (no RANSAC search for it again); ``contact`` False skips the contact-line stage (its
+    result would not count)."""
+    extra = {"contact": contact} | ({} if plane is None else {"support_plane": plane})
+    return organized(Frame(points=frame_points, intrinsics=intr, meta=extra, **meta))
 
 
 def _workpiece_summary(result: SeamResult, centre: np.ndarray, n_points: int, half: np.ndarray) -> dict:
@@ -672,7 +683,11 @@ def extract_support_plane(points: np.ndarray, options: ScanOptions, params, devi
         timer.lap("organize")
         if view is None:
             return None
-        r = _run(view.grid, view.intrinsics, meta, organized)
+        # The plane in the virtual camera's frame: h = n . (R q + t) + d.
+        r_cam, t_cam = view.camera_to_input[:3, :3], view.camera_to_input[:3, 3]
+        plane_cam = np.r_[r_cam.T @ n, n @ t_cam + plane.d]
+        # A contact line (no gap) counts only on the largest candidate: elsewhere it is not looked for.
+        r = _run(view.grid, view.intrinsics, meta, organized, None if plane.backdrop else plane_cam, contact=k == 0)
         timer.lap("organized_pipeline")
         for key, v in r.timings_ms.items():
             timer.ms[f"organized.{key}"] = timer.ms.get(f"organized.{key}", 0.0) + v
@@ -694,6 +709,7 @@ def extract_support_plane(points: np.ndarray, options: ScanOptions, params, devi
 
     found = [t for t in seen if usable(t)]
     side_of = [max(found, key=lambda t: _rank(t[2]))[0]] if found else [k for k, _ in top]
+    view_info["side_views_of"] = side_of
     if options.side_views and SIDE_TILT_DEG > 0:
         for k in side_of:
             for tilt in (SIDE_TILT_DEG, -SIDE_TILT_DEG):
@@ -747,7 +763,8 @@ def extract_support_plane(points: np.ndarray, options: ScanOptions, params, devi
     best.debug.pop("seam_index", None)
     out = ScanResult(best.status, best.reason, seam_points=best.seam_points, seam_side=best.seam_side,
                      path=best.path, torch_dir=best.torch_dir, length_m=best.length_m, gap_m=best.gap_m,
-                     joint=best.joint, timings_ms=timer.total(), debug=best.debug, view=view_info,
+                     joint=best.joint, confidence=best.confidence, timings_ms=timer.total(), debug=best.debug,
+                     view=view_info,
                      workpieces=workpieces, **meta)
     # The result is in the scan's own frame (a robot base, a world), not a camera's.
     out.frame_id = "virtual_camera" if options.output_frame == "camera" else "world"

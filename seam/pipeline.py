@@ -89,7 +89,10 @@ class _Timer:
 class SeamExtractor:
     """``SeamExtractor(params=None, device=None)(frame) -> SeamResult``.
 
-    Keeps its kernels' device buffers between frames of the same size.
+    Keeps its kernels' device buffers between frames of the same size. Two optional
+    hints in ``frame.meta`` (a scan's virtual views pass them): ``support_plane``
+    (a, b, c, d in the frame's coordinates: the table is known, not searched for) and
+    ``contact`` (False: no contact line when no two parts face each other).
     """
 
     def __init__(self, params: SeamParams | None = None, device: str | None = "cpu"):
@@ -135,7 +138,8 @@ class SeamExtractor:
         timer.lap("flying_pixels")
 
         # Branch 1: the table and what stands on it.
-        support = find_support(points, valid, p, self.device, self._plane_height, self._plane_fit)
+        support = find_support(points, valid, p, self.device, self._plane_height, self._plane_fit,
+                               prior=frame.meta.get("support_plane"))
         timer.lap("support_plane")
         if support is None:
             return fail("no support plane (table) in view")
@@ -170,13 +174,13 @@ class SeamExtractor:
         dbg["parts"] = [roi.to_frame(pt.pixels) for pt in work.parts]
         dbg["barrier"] = roi.paste(work.barrier) if work.barrier is not None else None
         if len(work.parts) < 2:
-            if not work.objects:
+            if not work.objects or not frame.meta.get("contact", True):
                 return fail(work.reason or "one part only")
             camera = (intr.fx, intr.fy, intr.cx - roi.x0, intr.cy - roi.y0) if intr else None
             return self._contact(points, work, nres.normals, support.noise_k, focal, timer, meta, dbg, fail,
                                  camera)
         result = self._interface(work, nres.normals, focal, timer, meta, dbg, fail, points, valid, support.noise_k)
-        if result.ok or not work.objects:
+        if result.ok or not work.objects or not frame.meta.get("contact", True):
             return result
         # Two parts that are no joint (a stereo shadow splits a T joint's plates, an occluding
         # edge a lap's): the joint may still be a line on the workpiece object.

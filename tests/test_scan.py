@@ -80,6 +80,18 @@ def write_binary_ply(path, points: np.ndarray) -> None:
         f.write(header.encode() + table.tobytes())
 
 
+def write_ascii_ply(path, points: np.ndarray) -> None:
+    """An ASCII PLY as mesh tools export a point cloud: double xyz, uchar colour, an empty face element."""
+    n = len(points)
+    header = (f"ply\nformat ascii 1.0\ncomment exported point cloud\nelement vertex {n}\n"
+              "property double x\nproperty double y\nproperty double z\n"
+              "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+              "element face 0\nproperty list uchar int vertex_indices\nend_header\n")
+    rows = "\n".join(f"{p[0]:.6f} {p[1]:.6f} {p[2]:.6f} 200 120 40" for p in points)
+    with open(path, "w") as f:
+        f.write(header + rows + "\n")
+
+
 def extract(cloud, tmp_path, *options) -> dict:
     out = tmp_path / "result.json"
     assert main(["extract", str(cloud), "--out", str(out), *options]) == 0
@@ -118,6 +130,8 @@ def test_extract_finds_the_seam_of_a_merged_scan_with_extra_pcd_fields(plates_sc
     r = extract(cloud, tmp_path)
     assert r["status"] == "ok", r.get("reason")
     assert r["frame_id"] == "world" and r["view"]["kind"] == "support_plane"
+    # The view's own confidence comes through (as a camera frame's result does).
+    assert 0.4 <= r["confidence"] <= 1.0
     assert np.degrees(np.arccos(np.clip(np.asarray(r["view"]["up"]) @ [0, 0, 1], -1, 1))) < 2.0
     assert_seam_matches(np.asarray(r["path"]), plates_scan.truth)
     # Seam points are points of the scan, never invented ones (ascii keeps 6 decimals).
@@ -138,6 +152,16 @@ def test_extract_reads_a_ply_scan_and_returns_the_camera_frame_on_request(plates
     np.testing.assert_allclose(back, np.asarray(world["path"]), atol=1e-4)
     # In the virtual camera's frame the workpiece lies ahead (z forward), about half a metre away.
     assert 0.2 < np.median(np.asarray(camera["path"])[:, 2]) < 1.0
+
+
+def test_extract_reads_an_ascii_ply_scan(plates_scan, tmp_path):
+    cloud = tmp_path / "scan_ascii.ply"
+    write_ascii_ply(cloud, plates_scan.points)
+    r = extract(cloud, tmp_path)
+    assert r["status"] == "ok" and r["view"]["kind"] == "support_plane" and r["frame_id"] == "world"
+    assert_seam_matches(np.asarray(r["path"]), plates_scan.truth)
+    d, _ = cKDTree(plates_scan.points).query(np.asarray(r["seam_points"]))
+    assert d.max() < 2e-6
 
 
 def test_a_tilted_robot_base_gives_the_table_normal_as_up(tmp_path):
@@ -231,7 +255,7 @@ def test_a_pcd_viewpoint_puts_the_virtual_camera_at_the_sensor(tmp_path):
                           viewpoint=f"{t[0]:.9f} {t[1]:.9f} {t[2]:.9f} {w:.12f} {x:.12f} {y:.12f} {z:.12f}")
     r = extract(cloud, tmp_path)
     assert r["status"] == "ok", r.get("reason")
-    assert r["view"]["kind"] == "sensor"
+    assert r["view"]["kind"] == "sensor" and r["confidence"] >= 0.4
     np.testing.assert_allclose(np.asarray(r["view"]["camera_to_input"]), pose, atol=1e-5)
     line = np.concatenate([s.centerline for s in scene.truth.seams]) @ pose[:3, :3].T + pose[:3, 3]
     assert np.median(cKDTree(line).query(np.asarray(r["path"]))[0]) < 0.004
@@ -298,3 +322,28 @@ def test_scan_line_stripes_do_not_cut_the_part_into_strips(tmp_path):
     assert r["status"] == "ok", r.get("reason")
     assert r["view"]["pixel_m"] > 0.5 * period   # the pixel grew towards the line spacing
     assert_seam_matches(np.asarray(r["path"]), scan.truth)
+
+
+def test_side_views_find_the_flanks_of_a_loop_seam():
+    """A cut cylinder's seam runs down its flanks, which the view from above sees badly or not
+    at all: the views from either side add the seam points there."""
+    from weldseam.cloud import Frame
+    from weldseam.seam import SeamExtractor
+    from weldseam.sim import render_scan
+
+    extractor = SeamExtractor()
+    pipe = render_scan("paper_straight", seed=2, **SMALL_SCAN)
+    looped = extractor(Frame(points=pipe.points))
+    assert looped.ok and len(looped.to_json()["view"]["views_fused"]) >= 2
+    from_above = extractor(Frame(points=pipe.points, meta={"scan": {"side_views": False}}))
+    # The flanks: visible true seam samples 2 cm or more below the top of the cylinder.
+    line = truth_samples(pipe.truth)
+    flank = line[line[:, 2] < line[:, 2].max() - 0.02]
+    assert len(flank) > 10
+    tol = pipe.truth.gap_m / 2 + 0.003  # seam points lie on the rims, half the gap off the centre line
+
+    def found(result) -> float:
+        d, _ = cKDTree(result.seam_points).query(flank)
+        return float((d < tol).mean())
+
+    assert found(looped) >= 0.6 and found(looped) > found(from_above) + 0.2
