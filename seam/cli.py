@@ -140,8 +140,7 @@ def run_eval(args: argparse.Namespace) -> int:
         raise UsageError("--count must be >= 1")
     if args.jobs < 1:
         raise UsageError("--jobs must be >= 1")
-    from weldseam.sim._cameras import camera
-    from weldseam.sim._profiles import profile
+    from weldseam.sim import camera, profile
 
     camera(args.camera)
     profile(args.profile)
