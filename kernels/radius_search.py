@@ -80,6 +80,28 @@ class CentroidShiftResult:
 
 # ----------------------------------------------------------------------------- kernel
 
+@wp.func
+def _store(o: int, q: wp.vec3, cnt: int, s: wp.vec3, bd: float, bi: int, count: wp.array(dtype=wp.int32),
+           centroid: wp.array(dtype=wp.vec3), shift: wp.array(dtype=wp.vec3), shift_norm: wp.array(dtype=float),
+           best_dist: wp.array(dtype=float), best_idx: wp.array(dtype=wp.int32)):
+    # Query o's results from its neighbour count, sum of offsets and best squared distance.
+    count[o] = cnt
+    if cnt > 0:
+        m = s / float(cnt)
+        centroid[o] = q + m
+        shift[o] = m
+        shift_norm[o] = wp.length(m)
+    else:
+        centroid[o] = wp.vec3(wp.nan, wp.nan, wp.nan)
+        shift[o] = wp.vec3(0.0, 0.0, 0.0)
+        shift_norm[o] = 0.0
+    if bi >= 0:
+        best_dist[o] = wp.sqrt(bd)
+    else:
+        best_dist[o] = wp.inf
+    best_idx[o] = bi
+
+
 @wp.kernel(enable_backward=False)
 def _radius_query(g: GridView, queries: wp.array(dtype=wp.vec3), r2: float, exclude: int, max_nn: int,
                   nearest: int, count: wp.array(dtype=wp.int32), centroid: wp.array(dtype=wp.vec3),
@@ -123,21 +145,7 @@ def _radius_query(g: GridView, queries: wp.array(dtype=wp.vec3), r2: float, excl
                         cnt += wp.where(inside, 1, 0)
                         s += d * wp.where(inside, 1.0, 0.0)
                         k += 1
-        count[i] = cnt
-        if cnt > 0:
-            m = s / float(cnt)
-            centroid[i] = q + m
-            shift[i] = m
-            shift_norm[i] = wp.length(m)
-        else:
-            centroid[i] = wp.vec3(wp.nan, wp.nan, wp.nan)
-            shift[i] = wp.vec3(0.0, 0.0, 0.0)
-            shift_norm[i] = 0.0
-        if bi >= 0:
-            best_dist[i] = wp.sqrt(bd)
-        else:
-            best_dist[i] = wp.inf
-        best_idx[i] = bi
+        _store(i, q, cnt, s, bd, bi, count, centroid, shift, shift_norm, best_dist, best_idx)
         i += 1
 
 
@@ -195,21 +203,7 @@ def _radius_query_cells(g: GridView, cell_start: wp.array(dtype=wp.int32), r2: f
                     m += 1
                 j += 1
             o = g.idx[k]
-            count[o] = cnt
-            if cnt > 0:
-                mv = s / float(cnt)
-                centroid[o] = q + mv
-                shift[o] = mv
-                shift_norm[o] = wp.length(mv)
-            else:
-                centroid[o] = wp.vec3(wp.nan, wp.nan, wp.nan)
-                shift[o] = wp.vec3(0.0, 0.0, 0.0)
-                shift_norm[o] = 0.0
-            if bi >= 0:
-                best_dist[o] = wp.sqrt(bd)
-            else:
-                best_dist[o] = wp.inf
-            best_idx[o] = bi
+            _store(o, q, cnt, s, bd, bi, count, centroid, shift, shift_norm, best_dist, best_idx)
             k += 1
         c += 1
 
@@ -248,21 +242,7 @@ def _radius_query_all(targets: wp.array(dtype=wp.vec3), n_targets: int, queries:
                 if inside:  # (a NaN target's d would poison a branch-free sum)
                     cnt += 1
                     s += d
-        count[i] = cnt
-        if cnt > 0:
-            m = s / float(cnt)
-            centroid[i] = q + m
-            shift[i] = m
-            shift_norm[i] = wp.length(m)
-        else:
-            centroid[i] = wp.vec3(wp.nan, wp.nan, wp.nan)
-            shift[i] = wp.vec3(0.0, 0.0, 0.0)
-            shift_norm[i] = 0.0
-        if bi >= 0:
-            best_dist[i] = wp.sqrt(bd)
-        else:
-            best_dist[i] = wp.inf
-        best_idx[i] = bi
+        _store(i, q, cnt, s, bd, bi, count, centroid, shift, shift_norm, best_dist, best_idx)
         i += 1
 
 
