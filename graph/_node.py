@@ -1,5 +1,12 @@
 """The node API: a :class:`Node` is a plain loop over the messages on its inputs.
 
+The loop is :meth:`Node.run` (``for port, msg in io: ...``), as in dora-rs. Its
+default body calls :meth:`Node.on_input` once per message, so a node that only
+reacts to messages overrides ``on_input``; a node that also produces on its own
+clock (a camera, a replay, the robot's control tick) overrides ``run`` and writes
+the loop itself (``io.recv(timeout)`` between ticks). Either way there is one
+model: one thread, one loop, messages taken in arrival order.
+
 A node declares its ports and their QoS as class attributes and gets a
 :class:`NodeIO` from the runtime::
 
@@ -64,7 +71,7 @@ class OutputSpec:
 
 
 class Node:
-    """Base class of graph nodes. Override ``on_input`` (callback style) or ``run`` (loop style)."""
+    """Base class of graph nodes: ``run`` is the node's loop; its default body is ``on_input``."""
 
     #: input port -> QoS ("latest" | "reliable")
     inputs: Mapping[str, str] = {}
