@@ -256,12 +256,8 @@ def _nan_queries(queries: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int3
     end = wp.min(n, i + chunk)
     while i < end:
         if not finite3(queries[i]):
-            count[i] = 0
-            centroid[i] = wp.vec3(wp.nan, wp.nan, wp.nan)
-            shift[i] = wp.vec3(0.0, 0.0, 0.0)
-            shift_norm[i] = 0.0
-            best_dist[i] = wp.inf
-            best_idx[i] = -1
+            _store(i, queries[i], 0, wp.vec3(0.0, 0.0, 0.0), float(FLT_MAX), -1, count, centroid, shift, shift_norm,
+                   best_dist, best_idx)
         i += 1
 
 
