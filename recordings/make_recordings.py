@@ -36,6 +36,7 @@ START_NS = 1_767_225_600_000_000_000  # 2026-01-01T00:00:00Z
 CELL = "sim"
 ROI_MARGIN_PX = 32
 SIZE_LIMIT_BYTES = 20_000_000  # all bundled recordings together
+FILE_LIMIT_BYTES = 5_000_000  # any one of them (a clone should not fetch a large binary)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,9 +58,9 @@ STATIC = tuple(Spec(f"{fam}.mcap", fam, seed, n_frames=6, fps=2.0,
                     description=f"the paper's {cut} cylinder cut, static, 3 s at 2 Hz (Kinect v2, ToF noise)")
                for fam, seed, cut in (("paper_straight", 11, "straight"), ("paper_inclined", 12, "inclined"),
                                       ("paper_curved", 13, "curved")))
-MOVING = Spec("moving_curved.mcap", "paper_curved", 21, n_frames=300, fps=30.0, speed_mm_s=10.0,
-              angular_speed_deg_s=1.0, cloud_rate_hz=2.0, depth_rate_hz=10.0, truth_every=3,
-              description="a curved cut moving on the table at 10 mm/s and 1 deg/s, 10 s at 30 Hz "
+MOVING = Spec("moving_curved.mcap", "paper_curved", 21, n_frames=150, fps=15.0, speed_mm_s=10.0,
+              angular_speed_deg_s=1.0, cloud_rate_hz=1.0, depth_rate_hz=5.0, truth_every=3,
+              description="a curved cut moving on the table at 10 mm/s and 1 deg/s, 10 s at 15 Hz "
                           "(ground truth on every 3rd frame)")
 SEAM_RESULTS = "seam_results.mcap"
 ALL = tuple(s.name for s in STATIC) + (MOVING.name, SEAM_RESULTS)

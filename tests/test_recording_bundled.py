@@ -29,6 +29,7 @@ make = _script()
 def test_all_bundled_recordings_are_there_and_within_budget():
     sizes = {name: (RECORDINGS / name).stat().st_size for name in make.ALL}
     assert sum(sizes.values()) <= make.SIZE_LIMIT_BYTES, sizes
+    assert max(sizes.values()) <= make.FILE_LIMIT_BYTES, sizes
     readme = (RECORDINGS / "README.md").read_text()
     assert all(f"`{name}`" in readme for name in make.ALL)
 
