@@ -64,6 +64,19 @@ def _robust_plane(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, n
 
 
+def _split_sides(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footprint: float,
+                 device: str | None, band: tuple[float, float]) -> tuple | None:
+    """``(points, normals, side)`` of the object's points ``band`` px from the line, ``side``
+    True where ``(p - P_k) . (t_k x n_p) > 0``; None when fewer than 20 are in the band."""
+    d, k = nearest_neighbor(obj, path, band[1] * footprint, device=device)
+    ok = np.isfinite(d) & (d >= band[0] * footprint) & np.isfinite(normals).all(1)
+    if ok.sum() < 20:
+        return None
+    p, n, kk = obj[ok], normals[ok], k[ok]
+    t = np.gradient(path, axis=0)[kk]
+    return p, n, ((p - path[kk]) * np.cross(t, n)).sum(1) > 0
+
+
 def _two_surfaces(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footprint: float,
                   device: str | None, band: tuple[float, float] = (2.0, 8.0)) -> tuple[float, float]:
     """The surfaces either side of the line: angle (deg) between their mean normals, and the
@@ -72,13 +85,10 @@ def _two_surfaces(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footpr
     Sides are the object's points ``band`` (2-8) px from the line (the crease itself left out), split by
     the sign of ``(p - P_k) . (t_k x n_p)``. A crease between two parts bends (fillet, T) or
     steps (lap); a line drawn across one smooth surface does neither."""
-    d, k = nearest_neighbor(obj, path, band[1] * footprint, device=device)
-    ok = np.isfinite(d) & (d >= band[0] * footprint) & np.isfinite(normals).all(1)
-    if ok.sum() < 20:
+    split = _split_sides(obj, normals, path, footprint, device, band)
+    if split is None:
         return 0.0, 0.0
-    p, n, kk = obj[ok], normals[ok], k[ok]
-    t = np.gradient(path, axis=0)[kk]
-    side = ((p - path[kk]) * np.cross(t, n)).sum(1) > 0
+    p, n, side = split
     if side.sum() < 10 or (~side).sum() < 10:
         return 0.0, 0.0
     na, nb = n[side].mean(0), n[~side].mean(0)
@@ -127,13 +137,10 @@ def _side_planes(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footpri
                  device: str | None):
     """Least-squares planes ``(centroid, unit normal towards the camera)`` of the object's points
     2-8 px either side of the line (as :func:`_two_surfaces` splits them), or None."""
-    d, k = nearest_neighbor(obj, path, 8.0 * footprint, device=device)
-    ok = np.isfinite(d) & (d >= 2.0 * footprint) & np.isfinite(normals).all(1)
-    if ok.sum() < 20:
+    split = _split_sides(obj, normals, path, footprint, device, (2.0, 8.0))
+    if split is None:
         return None
-    p, n, kk = obj[ok], normals[ok], k[ok]
-    t = np.gradient(path, axis=0)[kk]
-    side = ((p - path[kk]) * np.cross(t, n)).sum(1) > 0
+    p, _, side = split
     planes = []
     for sel in (side, ~side):
         if sel.sum() < 10:
@@ -242,6 +249,7 @@ def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarra
     obj = workpiece_object(flat, objects)
     if obj is None:
         return None
+    obj_points, obj_normals = flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj]
     mask = np.zeros(jumps.size, dtype=bool)
     mask[obj] = True
     mask = mask.reshape(shape)
@@ -284,7 +292,7 @@ def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarra
             why.append("contact line: fewer marks than pixels along it")
             continue
         # A joint divides its object in two; a line along an object's own edge does not.
-        balance = _balance(flat[obj].astype(np.float64), path, normals.reshape(-1, 3)[obj], device)
+        balance = _balance(obj_points, path, obj_normals, device)
         if balance < MIN_BALANCE:
             why.append("contact line: does not divide the object")
             continue
@@ -295,11 +303,11 @@ def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarra
             dm, _ = nearest_neighbor(marks, path, 6.0 * z / focal, device=device)
             near = np.isfinite(dm)
             residual_px = float(np.sqrt(np.mean(dm[near] ** 2)) / (z / focal)) if near.any() else np.inf
-            angle, step = _two_surfaces(flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj], path,
+            angle, step = _two_surfaces(obj_points, obj_normals, path,
                                         z / focal, device)
             # Flush sides must stay flush farther out: a line beside a lap's step has its near
             # bands on the lower plate, its far band on the upper one.
-            _, step_far = _two_surfaces(flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj], path,
+            _, step_far = _two_surfaces(obj_points, obj_normals, path,
                                         z / focal, device, band=(8.0, 16.0))
             terms = {"side_angle": angle, "step_px": step / (z / focal), "step_m": step, "step_far_m": step_far,
                      "marked": marked,
@@ -307,7 +315,7 @@ def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarra
                      "crease_fraction": crease_fraction, "near_fraction": float(near.mean()),
                      "residual_px": residual_px, "length_px": length / (z / focal)}
             if groove is not None and camera is not None:
-                planes = _side_planes(flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj], path, z / focal,
+                planes = _side_planes(obj_points, obj_normals, path, z / focal,
                                       device)
                 fp = z / focal
                 window = max(3, int(round(3.0 * fp / params.path.spacing)))  # 3 px of path
@@ -316,7 +324,7 @@ def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarra
                 if planes is not None and angle >= CREASE_DEG:
                     path = _snap(path, planes, "crease", z / focal)
                 elif planes is not None and angle < FLAT_SIDES_DEG and step >= params.groove.min_step:
-                    foot = _lap_foot(path, flat[obj].astype(np.float64), planes, z / focal,
+                    foot = _lap_foot(path, obj_points, planes, z / focal,
                                      groove.sigma, device)
                     path = foot if foot is not None else _snap(path, planes, "step", z / focal)
                 if angle < FLAT_SIDES_DEG and step < params.groove.min_step:
