@@ -193,7 +193,10 @@ class Frame:
     @property
     def valid(self) -> np.ndarray:
         """Boolean mask (``H x W`` or ``N``) of points with finite coordinates."""
-        return np.isfinite(self.points).all(axis=-1)
+        # Per channel, not ``isfinite(points).all(-1)``: a reduction over a length-3 last
+        # axis is ~20x slower (6 ms on a 512 x 424 frame, a twentieth of the seam pipeline).
+        p = self.points
+        return np.isfinite(p[..., 0]) & np.isfinite(p[..., 1]) & np.isfinite(p[..., 2])
 
     @property
     def n_valid(self) -> int:
