@@ -143,8 +143,11 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
     if box is None:
         objects = np.zeros_like(grow)
     else:
+        # Specks of a few pixels over the table (sensor noise) are no objects: a ToF frame
+        # has a hundred of them, and they would stretch the objects' rectangle over the frame.
         comps = organized_components(box.crop(points), box.crop(grow), OrganizedComponentParams(
-                                     distance_threshold=0.0, depth_factor=0.02, connectivity=8), device=device)
+                                     distance_threshold=0.0, depth_factor=0.02, connectivity=8,
+                                     min_size=params.cluster.min_cluster_size), device=device)
         labels = comps.labels
         seeded = np.zeros(max(len(comps.sizes), 1), dtype=bool)
         seeded[labels[box.crop(seed) & (labels >= 0)]] = True
