@@ -47,8 +47,6 @@ SEAM_RANGES: dict[str, tuple[float, float, bool]] = {
     "normals.max_depth_change_factor": (0.001, 1.0, False),
     "edges.hc_canny_low": (0.01, 10.0, False),
     "edges.hc_canny_high": (0.01, 10.0, False),
-    "edges.depth_discontinuity": (0.001, 1.0, False),
-    "edges.max_search_neighbors": (1, 1000, False),
     "interface.max_gap": (0.0005, 0.2, False),
     "interface.band": (0.0002, 0.05, True),
     "interface.search_radius": (0.001, 0.1, True),

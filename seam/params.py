@@ -91,10 +91,6 @@ class EdgeStage:
     """Hysteresis low threshold on the normal-Sobel magnitude (PCL's default)."""
     hc_canny_high: float = 1.1
     """Hysteresis high threshold (PCL's default)."""
-    depth_discontinuity: float = 0.02
-    """Depth jump (relative to depth) that marks occluding/occluded edges (PCL's default)."""
-    max_search_neighbors: int = 50
-    """Pixels searched for the occluded side of a jump (PCL's default)."""
 
 
 @dataclass(frozen=True)

@@ -156,20 +156,11 @@ class SeamExtractor:
         timer.lap("roi")
 
         # Branch 2: normals and normal-Sobel edges (the crop's).
-        # Normals where anything reads them: the objects and the reach of the edge stencils.
-        nres = estimate_normals(points, NormalParams(method=p.normals.method, smoothing_size=smoothing,
-                                max_depth_change_factor=p.normals.max_depth_change_factor), device=self.device,
-                                mask=dilate(obj, EDGE_STENCIL_REACH))
-        timer.lap("normals")
-        edges = detect_edges(points, nres.normals, EdgeParams(hc_canny_low=p.edges.hc_canny_low,
-                             hc_canny_high=p.edges.hc_canny_high, depth_discontinuity=p.edges.depth_discontinuity,
-                             max_search_neighbors=p.edges.max_search_neighbors), device=self.device)
-        timer.lap("edges")
-        dbg["edges"] = roi.paste(edges.labels)
-        hc = (edges.labels & EDGELABEL_HIGH_CURVATURE) != 0
+        normals, hc = self._normals_and_edges(points, obj, smoothing, timer)
+        dbg["edges"] = roi.paste(hc)
 
         # Branch 1: the two halves.
-        work = find_workpiece(points, valid, obj, nres.normals, hc, focal, p, self.device, self._proximity)
+        work = find_workpiece(points, valid, obj, normals, hc, focal, p, self.device, self._proximity)
         timer.lap("parts")
         dbg["parts"] = [roi.to_frame(pt.pixels) for pt in work.parts]
         dbg["barrier"] = roi.paste(work.barrier) if work.barrier is not None else None
@@ -177,17 +168,36 @@ class SeamExtractor:
             if not work.objects or not frame.meta.get("contact", True):
                 return fail(work.reason or "one part only")
             camera = (intr.fx, intr.fy, intr.cx - roi.x0, intr.cy - roi.y0) if intr else None
-            return self._contact(points, work, nres.normals, support.noise_k, focal, timer, meta, dbg, fail,
+            return self._contact(points, work, normals, support.noise_k, focal, timer, meta, dbg, fail,
                                  camera)
-        result = self._interface(work, nres.normals, focal, timer, meta, dbg, fail, points, valid, support.noise_k)
+        result = self._interface(work, normals, focal, timer, meta, dbg, fail, points, valid, support.noise_k)
         if result.ok or not work.objects or not frame.meta.get("contact", True):
             return result
         # Two parts that are no joint (a stereo shadow splits a T joint's plates, an occluding
         # edge a lap's): the joint may still be a line on the workpiece object.
         camera = (intr.fx, intr.fy, intr.cx - roi.x0, intr.cy - roi.y0) if intr else None
-        contact = self._contact(points, work, nres.normals, support.noise_k, focal, timer, meta, dict(dbg), fail,
+        contact = self._contact(points, work, normals, support.noise_k, focal, timer, meta, dict(dbg), fail,
                                 camera)
         return contact if contact.ok or contact.confidence > result.confidence else result
+
+    def _normals_and_edges(self, points: np.ndarray, obj: np.ndarray, smoothing: float, timer: _Timer
+                           ) -> tuple[np.ndarray, np.ndarray]:
+        """Normals (H, W, 3) (NaN where nothing reads them) and high-curvature edges (H, W) bool.
+
+        Normals where anything reads them: the objects and the reach of the edge stencils.
+        The occluding and occluded edges of PCL's detector are not asked for: depth jumps
+        come from ``_parts.depth_jumps``, which knows slopes from steps.
+        """
+        p = self.params
+        nprm = NormalParams(method=p.normals.method, smoothing_size=smoothing,
+                            max_depth_change_factor=p.normals.max_depth_change_factor)
+        eprm = EdgeParams(hc_canny_low=p.edges.hc_canny_low, hc_canny_high=p.edges.hc_canny_high,
+                          edge_types=EDGELABEL_HIGH_CURVATURE)
+        nres = estimate_normals(points, nprm, device=self.device, mask=dilate(obj, EDGE_STENCIL_REACH))
+        timer.lap("normals")
+        labels = detect_edges(points, nres.normals, eprm, device=self.device).labels
+        timer.lap("edges")
+        return nres.normals, (labels & EDGELABEL_HIGH_CURVATURE) != 0
 
     def _smoothing(self, points: np.ndarray, object_mask: np.ndarray, focal: float) -> float:
         """Normal window (px): the parameter, or 5 mm on the objects' surface (3-10 px)."""

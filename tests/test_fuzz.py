@@ -269,7 +269,7 @@ def test_the_fuzzers_reach_valid_files_too(target, capsys):
 
 _sections = {"table": ["distance_threshold", "max_iterations", "seed_sigma", "grow_sigma", "min_height"],
              "cluster": ["min_cluster_size", "min_part_fraction"], "normals": ["method", "smoothing_size"],
-             "edges": ["hc_canny_low", "hc_canny_high", "max_search_neighbors"],
+             "edges": ["hc_canny_low", "hc_canny_high"],
              "interface": ["max_gap", "band", "max_normal_angle"], "path": ["spacing", "smoothing", "max_bridge"],
              "bogus": ["x"]}
 _param_line = st.sampled_from(sorted(_sections)).flatmap(
