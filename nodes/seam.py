@@ -5,7 +5,11 @@ Graph file::
     [[node]]
     name = "seam"
     node = "seam"
-    params = { device = "cpu", params = "cell/seam.toml" }   # both optional
+    params = { device = "cpu", params = "cell/seam.toml", track_table = true }   # all optional
+
+``track_table`` (default true): the table plane of the last frame stands in for the
+RANSAC search while it still holds most of its pixels (a fixed camera); a camera that
+moves (on the arm) falls back to the search by itself when the plane no longer fits.
 
 Input ``frame`` (latest: a slow pipeline skips stale frames): a frame message
 (:func:`weldseam.graph.message.frame_to_message`: ``points`` H x W x 3 or N x 3,
@@ -56,15 +60,17 @@ class SeamNode(Node):
         if not isinstance(device, str) or not (device == "cpu" or device.startswith("cuda")):
             raise FatalNodeError(f"seam: device {device!r} must be cpu or cuda[:N]")
         load_checked_seam_params(params.get("params"))
+        if not isinstance(params.get("track_table", True), bool):
+            raise FatalNodeError(f"seam: track_table {params.get('track_table')!r} must be true or false")
 
-    def __init__(self, device: str = "cpu", params: str | None = None, **kw: Any):
-        super().__init__(device=device, params=params, **kw)
+    def __init__(self, device: str = "cpu", params: str | None = None, track_table: bool = True, **kw: Any):
+        super().__init__(device=device, params=params, track_table=track_table, **kw)
         from weldseam.errors import InputError
         from weldseam.param_ranges import load_checked_seam_params
         from weldseam.seam import SeamExtractor
 
         try:
-            self.extractor = SeamExtractor(load_checked_seam_params(params), device=device)
+            self.extractor = SeamExtractor(load_checked_seam_params(params), device=device, track_table=track_table)
         except InputError as exc:
             raise FatalNodeError(f"seam: {exc}") from None
 

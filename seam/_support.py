@@ -35,6 +35,14 @@ class Support:
     height: np.ndarray
     table_mask: np.ndarray
     object_mask: np.ndarray
+    inliers: int = 0
+    """Pixels (of the refits' sample) within the band of the plane where it was found:
+    what a tracked plane must still hold on a later frame."""
+    found_by: str = "ransac"
+    """"ransac" (searched), "tracked" (the last frame's plane, refitted) or "given" (a prior)."""
+
+
+TRACK_KEEP = 0.8  # a tracked table plane must still hold this share of the pixels it held
 
 
 def _support_plane(points: np.ndarray, threshold: float, iterations: int, device: str | None,
@@ -79,15 +87,17 @@ def plane_height_params(table) -> PlaneHeightParams:
 
 
 def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | None,
-                 plane_height: PlaneHeight, plane_fit: PlaneFit, prior: np.ndarray | None = None
-                 ) -> Support | None:
+                 plane_height: PlaneHeight, plane_fit: PlaneFit, prior: np.ndarray | None = None,
+                 tracked: Support | None = None) -> Support | None:
     """Fit the table plane of an organized cloud ``points (H, W, 3)``; None if there is none.
 
     ``plane_fit`` refits the plane and measures the noise; ``plane_height`` (its thresholds
     from ``params.table``) classifies the pixels by their height above it. ``prior``
     (a, b, c, d), when the caller knows the table already (a scan's virtual view is built
     over it), replaces the RANSAC search; the least-squares refits and the noise estimate
-    run as on any frame."""
+    run as on any frame. ``tracked``, the last frame's support (a camera that does not
+    move), replaces the search as long as its plane still holds ``TRACK_KEEP`` of the pixels
+    it held; a moved camera or table fails that and RANSAC runs."""
     # The table dominates the IMAGE, not 3-D space (a far floor has more square metres
     # in view): RANSAC runs on a uniform pixel subsample, not on voxels.
     step = max(1, int(np.sqrt(valid.size / 20000)))
@@ -97,20 +107,29 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
     coarse = sub if len(sub) >= 500 else points[valid]
     zmed = float(np.median(coarse[:, 2]))
     thr0 = params.table.distance_threshold or max(0.004, 0.008 * zmed)
+    # The refits and the noise estimate need tens of thousands of points, not all of them:
+    # every ``fine``-th row and column, reduced on the device (kernels.plane_fit).
+    fine = max(1, int(np.sqrt(valid.size / 40000)))
+    plane, refits, held, found_by = None, 2, 0, "ransac"
     if prior is not None:
+        found_by = "given"
         plane = np.asarray(prior, dtype=np.float64)
         plane = plane / np.linalg.norm(plane[:3])
         plane = -plane if plane[3] < 0 else plane
-    else:
+    elif tracked is not None and tracked.inliers and tracked.height.shape == valid.shape:
+        # Against the count of the frame where RANSAC found the plane, not the last frame's:
+        # a slow loss does not ratchet the bar down.
+        count, refit = plane_fit.refit(points, valid, tracked.plane, stride=fine, band=thr0)
+        if count >= TRACK_KEEP * tracked.inliers:
+            plane, refits, held, found_by = refit, 1, tracked.inliers, "tracked"
+    if plane is None:
         plane = _support_plane(coarse, thr0, params.table.max_iterations, device, params.table.rival_angle,
                                params.table.rival_fraction)
     if plane is None:
         return None
-    # The refits and the noise estimate need tens of thousands of points, not all of them:
-    # every ``fine``-th row and column, reduced on the device (kernels.plane_fit).
-    fine = max(1, int(np.sqrt(valid.size / 40000)))
-    for _ in range(2):
+    for _ in range(refits):
         count, plane = plane_fit.refit(points, valid, plane, stride=fine, band=thr0)
+        held = held or count
         if count < 100:
             return None
     count, r_median = plane_fit.noise_scale(points, valid, plane, fine, thr0)
@@ -152,7 +171,8 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
         seeded = np.zeros(max(len(comps.sizes), 1), dtype=bool)
         seeded[labels[box.crop(seed) & (labels >= 0)]] = True
         objects = box.paste((labels >= 0) & seeded[np.maximum(labels, 0)])
-    return Support(plane=plane, noise_k=k, height=height, table_mask=table & ~objects, object_mask=objects)
+    return Support(plane=plane, noise_k=k, height=height, table_mask=table & ~objects, object_mask=objects,
+                   inliers=held, found_by=found_by)
 
 
 def _hull(xy: np.ndarray) -> np.ndarray:

@@ -93,11 +93,18 @@ class SeamExtractor:
     hints in ``frame.meta`` (a scan's virtual views pass them): ``support_plane``
     (a, b, c, d in the frame's coordinates: the table is known, not searched for) and
     ``contact`` (False: no contact line when no two parts face each other).
+
+    ``track_table=True`` is for a stream from a camera that does not move (the cell's):
+    the last frame's table plane, refitted, stands in for the RANSAC search while it
+    still holds most of the pixels it held; each frame is then no longer independent of
+    the one before, so one-off extraction and evaluation leave it off.
     """
 
-    def __init__(self, params: SeamParams | None = None, device: str | None = "cpu"):
+    def __init__(self, params: SeamParams | None = None, device: str | None = "cpu", track_table: bool = False):
         self.params = params or SeamParams()
         self.device = resolve_device(device)
+        self.track_table = track_table
+        self._table = None  # the last frame's support, while tracking
         # Kernel engines this extractor owns: their device buffers are reused frame after frame.
         self._proximity = LabelProximity(self.device)
         self._plane_height = PlaneHeight(plane_height_params(self.params.table), self.device)
@@ -139,13 +146,16 @@ class SeamExtractor:
 
         # Branch 1: the table and what stands on it.
         support = find_support(points, valid, p, self.device, self._plane_height, self._plane_fit,
-                               prior=frame.meta.get("support_plane"))
+                               prior=frame.meta.get("support_plane"), tracked=self._table)
+        if self.track_table:
+            self._table = support
         timer.lap("support_plane")
         if support is None:
             return fail("no support plane (table) in view")
         if np.count_nonzero(support.object_mask) < p.cluster.min_cluster_size:
             return fail("nothing stands on the table")
         dbg["object_mask"] = support.object_mask
+        dbg["table"] = support.found_by
 
         # From here on only the objects' rectangle matters.
         smoothing = self._smoothing(points, support.object_mask, focal)

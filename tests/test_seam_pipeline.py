@@ -146,3 +146,22 @@ def test_cuda_pipeline_agrees_with_cpu(extractor):
         # Same seam: the two paths lie within half a millimetre of each other.
         assert np.sqrt(np.mean(polyline_distance(b.path, a.path) ** 2)) < 5e-4
         assert abs(len(a.seam_points) - len(b.seam_points)) <= 0.05 * len(a.seam_points) + 2
+
+
+def test_a_tracked_table_gives_the_searched_result_and_a_moved_camera_searches_again(extractor):
+    from weldseam.sim import render_scene
+
+    still = render_scene("paper_curved", seed=3).frame
+    moved = render_scene("paper_curved", seed=4).frame  # another camera pose over another table
+    stream = SeamExtractor(device="cpu", track_table=True)
+    first, second = stream(still), stream(still)
+    assert first.debug["table"] == "ransac" and second.debug["table"] == "tracked"
+    fresh = extractor(still)
+    assert second.status == fresh.status == "ok"
+    np.testing.assert_allclose(second.path, fresh.path, atol=1e-5)
+    np.testing.assert_allclose(second.seam_points, fresh.seam_points, atol=1e-5)
+    after_move = stream(moved)
+    assert after_move.debug["table"] == "ransac"
+    reference = extractor(moved)
+    assert after_move.status == reference.status
+    np.testing.assert_allclose(after_move.path, reference.path, atol=1e-5)
