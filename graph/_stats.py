@@ -32,18 +32,74 @@ def _pct(samples, q: float) -> float | None:
     return float(np.percentile(np.asarray(samples, dtype=np.float64), q)) if len(samples) else None
 
 
+class _Samples:
+    """The last ``capacity`` samples (and, with ``timed``, their arrival times) in flat float64
+    arrays that grow by half as they fill: 8 bytes a sample where a deque of Python floats
+    took 32 (and of (t, v) tuples about 90), so half an hour of a 38 Hz node grows the
+    supervisor by ~3 MB instead of ~15 MB that a soak reads as a leak."""
+
+    def __init__(self, capacity: int = _MAX_SAMPLES, timed: bool = False):
+        self.capacity = capacity
+        self._v = np.empty(0, np.float64)
+        self._t = np.empty(0, np.float64) if timed else None
+        self._n = 0  # samples ever added; the last min(n, capacity) are kept
+
+    def extend(self, values, now: float = 0.0) -> None:
+        vals = np.asarray(values, dtype=np.float64).reshape(-1)[-self.capacity:]
+        if not len(vals):
+            return
+        kept = len(self)
+        if kept + len(vals) > len(self._v) and len(self._v) < self.capacity:
+            size = min(self.capacity, max(4096, (3 * (kept + len(vals))) // 2))
+            values, times = self.values(), self.times()
+            self._v = np.concatenate([values, np.empty(size - kept)])
+            if self._t is not None:
+                self._t = np.concatenate([times, np.empty(size - kept)])
+            self._n = kept
+        cap = len(self._v)
+        idx = (self._n + np.arange(len(vals))) % cap
+        self._v[idx] = vals
+        if self._t is not None:
+            self._t[idx] = now
+        self._n += len(vals)
+
+    def __len__(self) -> int:
+        return min(self._n, len(self._v))
+
+    def _order(self) -> np.ndarray:
+        cap = len(self._v)
+        return np.arange(self._n - len(self), self._n) % cap if cap else np.zeros(0, int)
+
+    def values(self) -> np.ndarray:
+        """The kept samples, oldest first."""
+        return self._v[self._order()]
+
+    def times(self) -> np.ndarray:
+        return self._t[self._order()] if self._t is not None else np.zeros(len(self))
+
+    def since(self, t: float | None) -> np.ndarray:
+        """The kept samples that arrived at ``t`` or later (all of them for None)."""
+        return self.values() if t is None else self.values()[self.times() >= t]
+
+    def __iter__(self):
+        return iter(self.values().tolist())
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        return self.values() if dtype is None else self.values().astype(dtype)
+
+
 class _NodeStats:
     def __init__(self, name: str):
         self.name = name
         self.instances: dict[str, dict] = {}
-        self.latency: collections.deque = collections.deque(maxlen=_MAX_SAMPLES)
-        self.out_age: dict[str, collections.deque] = {}
-        self.in_age: dict[str, collections.deque] = {}
-        self.hop: collections.deque = collections.deque(maxlen=_MAX_SAMPLES)
+        self.latency = _Samples()
+        self.out_age: dict[str, _Samples] = {}
+        self.in_age: dict[str, _Samples] = {}
+        self.hop = _Samples()
         self.series: list[tuple[float, int]] = []   # (t, total events)
         self.restarts = 0
         self.extra: dict[str, Any] = {}
-        self.window: collections.deque = collections.deque(maxlen=_MAX_SAMPLES)  # (t, latency) for the console
+        self.window = _Samples(timed=True)  # latency with arrival times, for the console's recent windows
 
     def total(self, what: str) -> dict[str, int]:
         """Per port: ``what`` summed over instances (outputs' "sent", inputs' counters)."""
@@ -90,14 +146,14 @@ class RunStats:
             now = time.monotonic()
             outs, ins = snap.get("outputs", {}), snap.get("inputs", {})
             for port, o in outs.items():
-                st.out_age.setdefault(port, collections.deque(maxlen=_MAX_SAMPLES)).extend(o.get("age_ms", []))
+                st.out_age.setdefault(port, _Samples()).extend(o.get("age_ms", []))
             for port, i in ins.items():
-                st.in_age.setdefault(port, collections.deque(maxlen=_MAX_SAMPLES)).extend(i.get("age_ms", []))
+                st.in_age.setdefault(port, _Samples()).extend(i.get("age_ms", []))
                 st.hop.extend(i.get("hop_ms", []))
             lat = [v for o in outs.values() for v in o.get("age_ms", [])] if outs else \
                 [v for i in ins.values() for v in i.get("age_ms", [])]
             st.latency.extend(lat)
-            st.window.extend((now, v) for v in lat)
+            st.window.extend(lat, now)
             self._win_nodes[name].extend(lat)
             if name == self._e2e_node and self._e2e_port in outs:
                 self._win_e2e.extend(outs[self._e2e_port].get("age_ms", []))
@@ -132,7 +188,7 @@ class RunStats:
             since = None if window_s is None else time.monotonic() - window_s - 0.5
             rows = [("node", "rate Hz", "lat p50 ms", "lat p99 ms", "drops", "restarts")]
             for st in self.nodes.values():
-                lat = [v for t, v in st.window if since is None or t >= since]
+                lat = st.window.since(since)
                 rate = self._rate(st, since)
                 rows.append((st.name, _fmt(rate, 1), _fmt(_pct(lat, 50), 2), _fmt(_pct(lat, 99), 2),
                              str(st.drops()), str(st.restarts)))
@@ -188,7 +244,7 @@ class RunStats:
             return []
         node, _, port = ref.partition("/")
         st = self.nodes.get(node)
-        return list(st.out_age.get(port, [])) if st else []
+        return list(st.out_age[port]) if st and port in st.out_age else []
 
     def _port_count(self, ref: str | None) -> int | None:
         if not ref:
