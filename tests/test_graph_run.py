@@ -229,7 +229,9 @@ inputs.seam = "camera/frame"
 
 def test_demo_cell_runs_and_writes_the_contract_summary(tmp_path):
     out = tmp_path / "summary.json"
-    run = weldseam_graph("run", CELLS / "demo.toml", "--duration", "3", "--json", out)
+    # Long enough for two stats reports of every node even on a loaded 2-core machine
+    # (the rate is measured between reports; node start-up alone can take 2 s there).
+    run = weldseam_graph("run", CELLS / "demo.toml", "--duration", "6", "--json", out)
     assert run.wait(60) == 0, "\n".join(run.err[-30:])
     summary = json.loads(out.read_text())
     assert CONTRACT_SUMMARY_KEYS <= set(summary)
