@@ -7,7 +7,8 @@ nothing after its first frame.
 
 Warp's CPU backend runs a launch on one thread, paying a few nanoseconds per
 thread index; its CUDA backend wants one thread per element. Kernels therefore
-take a ``chunk`` argument: thread ``t`` handles elements ``[t*chunk, (t+1)*chunk)``.
+take a ``chunk`` argument: thread ``t`` handles elements ``[t*chunk, (t+1)*chunk)``
+(``_funcs.chunk_span``).
 :class:`ChunkedEngine` picks ``chunk = n`` on the CPU (one tight loop) and a
 small chunk on CUDA; the per-element work, and so the result, is the same.
 """

@@ -13,7 +13,7 @@ from typing import Any, Callable
 import numpy as np
 
 from weldseam.kernels._arrays import BufferCache, to_host
-from weldseam.kernels._funcs import uf_root
+from weldseam.kernels._funcs import chunk_span, uf_root
 from weldseam.kernels._sort import bit_width, sort_pairs
 from weldseam.kernels.device import warp
 
@@ -26,9 +26,7 @@ def _roots(parent: wp.array(dtype=wp.int32), idx: wp.array(dtype=wp.int32), size
            minidx: wp.array(dtype=wp.int32), root: wp.array(dtype=wp.int32), n: int, chunk: int):
     # Read-only finds into a separate array: a path-halving find here would race with
     # another thread's final write of a node's root (seen on an H100 as wrong labels).
-    t = wp.tid()
-    k = t * chunk
-    end = wp.min(n, k + chunk)
+    k, end = chunk_span(wp.tid(), chunk, n)
     while k < end:
         r = uf_root(parent, k)
         root[k] = r
@@ -40,9 +38,7 @@ def _roots(parent: wp.array(dtype=wp.int32), idx: wp.array(dtype=wp.int32), size
 @wp.kernel(enable_backward=False)
 def _select(parent: wp.array(dtype=wp.int32), size: wp.array(dtype=wp.int32), min_size: int, max_size: int,
             valid: wp.array(dtype=wp.uint8), use_valid: int, flag: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    k = t * chunk
-    end = wp.min(n, k + chunk)
+    k, end = chunk_span(wp.tid(), chunk, n)
     while k < end:
         f = 0
         if parent[k] == k and size[k] >= min_size and size[k] <= max_size:
@@ -58,9 +54,7 @@ def _compact(flag: wp.array(dtype=wp.int32), incl: wp.array(dtype=wp.int32), siz
              minidx: wp.array(dtype=wp.int32), total: int, bw: int, key: wp.array(dtype=wp.int64),
              val: wp.array(dtype=wp.int32), n: int, chunk: int):
     # Sort key: larger clusters first, then the cluster holding the lowest point index.
-    t = wp.tid()
-    k = t * chunk
-    end = wp.min(n, k + chunk)
+    k, end = chunk_span(wp.tid(), chunk, n)
     while k < end:
         if flag[k] == 1:
             c = incl[k] - 1
@@ -72,9 +66,7 @@ def _compact(flag: wp.array(dtype=wp.int32), incl: wp.array(dtype=wp.int32), siz
 @wp.kernel(enable_backward=False)
 def _ranks(val: wp.array(dtype=wp.int32), size: wp.array(dtype=wp.int32), rank_of: wp.array(dtype=wp.int32),
            sizes: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    c = t * chunk
-    end = wp.min(n, c + chunk)
+    c, end = chunk_span(wp.tid(), chunk, n)
     while c < end:
         rank_of[val[c]] = c
         sizes[c] = size[val[c]]
@@ -84,9 +76,7 @@ def _ranks(val: wp.array(dtype=wp.int32), size: wp.array(dtype=wp.int32), rank_o
 @wp.kernel(enable_backward=False)
 def _labels(root: wp.array(dtype=wp.int32), idx: wp.array(dtype=wp.int32), rank_of: wp.array(dtype=wp.int32),
             labels: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    k = t * chunk
-    end = wp.min(n, k + chunk)
+    k, end = chunk_span(wp.tid(), chunk, n)
     while k < end:
         labels[idx[k]] = rank_of[root[k]]
         k += 1

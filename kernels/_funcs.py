@@ -17,6 +17,14 @@ FLT_MAX = 3.4028234663852886e38
 
 
 @wp.func
+def chunk_span(t: int, chunk: int, n: int):
+    """``[start, end)``: the elements that thread ``t`` of a chunked launch handles
+    (``ChunkedEngine._launch``: ``chunk = n`` on the CPU's one thread, a few on CUDA)."""
+    start = t * chunk
+    return start, wp.min(n, start + chunk)
+
+
+@wp.func
 def finite1(x: float) -> bool:
     return wp.abs(x) <= 3.4028234663852886e38
 

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.kernels._arrays import ChunkedEngine
-from weldseam.kernels._funcs import FLT_MAX, cell_coord, finite3
+from weldseam.kernels._funcs import FLT_MAX, cell_coord, chunk_span, finite3
 from weldseam.kernels._sort import bit_width, sort_pairs
 from weldseam.kernels.device import warp
 
@@ -60,9 +60,7 @@ class GridView:
 def extent_kernel(points: wp.array(dtype=wp.vec3), lo: wp.array(dtype=wp.vec3), hi: wp.array(dtype=wp.vec3),
                   count: wp.array(dtype=wp.int32), n: int, chunk: int):
     """Bounding box and number of the finite points."""
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     a = wp.vec3(FLT_MAX, FLT_MAX, FLT_MAX)
     b = wp.vec3(-FLT_MAX, -FLT_MAX, -FLT_MAX)
     c = int(0)
@@ -120,9 +118,7 @@ def bounding_box(engine: ChunkedEngine, points: Any, n: int, gpu_chunk: int = 25
 def _cell_keys(points: wp.array(dtype=wp.vec3), inv: wp.float64, lx: wp.int64, ly: wp.int64, lz: wp.int64,
                sx: wp.int64, sy: wp.int64, key: wp.array(dtype=wp.int64), val: wp.array(dtype=wp.int32),
                n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         p = points[i]
         k = wp.int64(-1)  # NaN points: all key bits set, sorted behind every cell
@@ -137,9 +133,7 @@ def _cell_keys(points: wp.array(dtype=wp.vec3), inv: wp.float64, lx: wp.int64, l
 @wp.kernel(enable_backward=False)
 def _gather_sorted(points: wp.array(dtype=wp.vec3), val: wp.array(dtype=wp.int32), pos: wp.array(dtype=wp.vec3),
                    n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         pos[i] = points[val[i]]
         i += 1
@@ -156,9 +150,7 @@ def _columns(key: wp.array(dtype=wp.int64), sy: wp.int64, dense: int, col_start:
              col_end: wp.array(dtype=wp.int32), tkey: wp.array(dtype=wp.int64), tmask: wp.int64, n: int,
              chunk: int):
     # Every sorted position that starts a column records the column's slice.
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         col = key[i] >> sy
         if i == 0 or (key[i - 1] >> sy) != col:
@@ -243,9 +235,7 @@ def column_window(g: GridView, cx: wp.int64, cy: wp.int64, cz: wp.int64) -> wp.v
 
 @wp.kernel(enable_backward=False)
 def _cell_flags(key: wp.array(dtype=wp.int64), flag: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         f = 0
         if i == 0 or key[i] != key[i - 1]:
@@ -257,9 +247,7 @@ def _cell_flags(key: wp.array(dtype=wp.int64), flag: wp.array(dtype=wp.int32), n
 @wp.kernel(enable_backward=False)
 def _cell_starts(flag: wp.array(dtype=wp.int32), incl: wp.array(dtype=wp.int32), total: int,
                  cell_start: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         if flag[i] == 1:
             cell_start[incl[i] - 1] = i

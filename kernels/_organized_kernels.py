@@ -14,7 +14,7 @@ import numpy as np
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
 from weldseam.kernels._components import iota, rank_components
-from weldseam.kernels._funcs import finite3, uf_union
+from weldseam.kernels._funcs import chunk_span, finite3, uf_union
 from weldseam.kernels.device import warp
 
 wp = warp()
@@ -40,9 +40,7 @@ def _pixel_unions(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint
                   eight: int, n: int, chunk: int):
     # Each pixel joins its right and lower neighbours (and both lower diagonals
     # with 8-connectivity): every grid edge is tested once.
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         if valid[i] != wp.uint8(0):
             pa = points[i]
@@ -63,9 +61,7 @@ def _pixel_unions(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint
 @wp.kernel(enable_backward=False)
 def _valid_nodes(points: wp.array(dtype=wp.vec3), mask: wp.array(dtype=wp.uint8), valid: wp.array(dtype=wp.uint8),
                  n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         v = wp.uint8(0)
         if mask[i] != wp.uint8(0) and finite3(points[i]):

@@ -25,7 +25,7 @@ import numpy as np
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_points, chunk_size, to_device, to_host
 from weldseam.kernels._components import iota, rank_components
-from weldseam.kernels._funcs import uf_union
+from weldseam.kernels._funcs import chunk_span, uf_union
 from weldseam.kernels._grid import CellGrid, GridView, cell_of_key, column_window
 from weldseam.kernels.device import resolve_device, warp
 
@@ -83,8 +83,7 @@ def _unions(g: GridView, cell_start: wp.array(dtype=wp.int32), tol2: float, win:
     # columns only the own column (positions after k) and the 4 columns with larger
     # keys, (0, +1) and (+1, *), can hold later positions.
     t = wp.tid()
-    c = t * chunk
-    end = wp.min(n, c + chunk)
+    c, end = chunk_span(t, chunk, n)
     wb = t * 10
     while c < end:
         k0 = cell_start[c]

@@ -26,6 +26,7 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
+from weldseam.kernels._funcs import chunk_span
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -66,9 +67,7 @@ def _valid_at(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint8), 
 @wp.kernel(enable_backward=False)
 def _surface(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint8), w: int, h: int, factor: float,
              min_neighbors: int, out: wp.array(dtype=wp.uint8), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         y = i / w
         x = i - y * w
@@ -97,9 +96,7 @@ def _surface(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint8), w
 def _jumps(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint8), where: wp.array(dtype=wp.uint8),
            use_where: int, w: int, h: int, inv_focal: float, factor: float, out: wp.array(dtype=wp.uint8), n: int,
            chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         y = i / w
         x = i - y * w

@@ -35,7 +35,7 @@ import numpy as np
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
 from weldseam.kernels._components import iota
-from weldseam.kernels._funcs import FLT_MAX, finite1, uf_find, uf_union
+from weldseam.kernels._funcs import FLT_MAX, chunk_span, finite1, uf_find, uf_union
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -114,9 +114,7 @@ _NDY = wp.constant(wp.types.vector(8, wp.int32)(0, -1, -1, -1, 0, 1, 1, 1))
 def _depth_edges(points: wp.array(dtype=wp.vec3), width: int, height: int, th: float, max_search: int,
                  types: int, labels: wp.array(dtype=wp.uint8), n: int, chunk: int):
     # PCL's OrganizedEdgeBase::extractEdges, pixel by pixel (neighbours 1 2 3 / 0 x 4 / 7 6 5).
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         x = i % width
         y = i / width
@@ -187,9 +185,7 @@ def _smooth(normals: wp.array(dtype=wp.vec3), width: int, height: int, w0: float
     # 3x3 Gaussian (sigma 1; weights w0 centre, w1 edge, w2 corner, PCL's kernel)
     # of n_x and n_y over the finite normals, renormalised; the additions run in
     # the reference's order.
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         x = i % width
         y = i / width
@@ -226,9 +222,7 @@ def _smooth(normals: wp.array(dtype=wp.vec3), width: int, height: int, w0: float
 @wp.kernel(enable_backward=False)
 def _sobel(sx: wp.array(dtype=float), sy: wp.array(dtype=float), width: int, height: int,
            mag: wp.array(dtype=float), direction: wp.array(dtype=wp.int8), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         x = i % width
         y = i / width
@@ -283,9 +277,7 @@ def _sobel(sx: wp.array(dtype=float), sy: wp.array(dtype=float), width: int, hei
 @wp.kernel(enable_backward=False)
 def _nms(mag: wp.array(dtype=float), direction: wp.array(dtype=wp.int8), width: int, height: int, t_low: float,
          maxima: wp.array(dtype=float), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         x = i % width
         y = i / width
@@ -318,9 +310,7 @@ def _nms(mag: wp.array(dtype=float), direction: wp.array(dtype=wp.int8), width: 
 def _weak_unions(maxima: wp.array(dtype=float), width: int, height: int, parent: wp.array(dtype=wp.int32),
                  n: int, chunk: int):
     # Hysteresis as connected components: 8-connected nonzero maxima.
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         if maxima[i] > 0.0:
             x = i % width
@@ -340,9 +330,7 @@ def _weak_unions(maxima: wp.array(dtype=float), width: int, height: int, parent:
 @wp.kernel(enable_backward=False)
 def _strong_roots(maxima: wp.array(dtype=float), t_high: float, parent: wp.array(dtype=wp.int32),
                   strong: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         if maxima[i] >= t_high:
             strong[uf_find(parent, i)] = 1
@@ -352,9 +340,7 @@ def _strong_roots(maxima: wp.array(dtype=float), t_high: float, parent: wp.array
 @wp.kernel(enable_backward=False)
 def _curvature_labels(maxima: wp.array(dtype=float), parent: wp.array(dtype=wp.int32),
                       strong: wp.array(dtype=wp.int32), labels: wp.array(dtype=wp.uint8), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         if maxima[i] > 0.0:
             if strong[uf_find(parent, i)] == 1:

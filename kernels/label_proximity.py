@@ -26,7 +26,7 @@ import numpy as np
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_points, to_device, to_host
 from weldseam.kernels._grid import CellGrid, GridView, column_window, query_cell
-from weldseam.kernels._funcs import finite3
+from weldseam.kernels._funcs import chunk_span, finite3
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -50,9 +50,7 @@ def _reaches(g: GridView, points: wp.array(dtype=wp.vec3), labels: wp.array(dtyp
              counts: wp.array(dtype=wp.int32), n: int, chunk: int):
     # g holds the points of label `target` only: a query of another label stops at the
     # first of them within reach (existence, not the nearest, is what counts).
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         qi = queries[i]
         own = labels[qi]

@@ -22,7 +22,7 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, to_device, to_host
-from weldseam.kernels._funcs import finite1
+from weldseam.kernels._funcs import chunk_span, finite1
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -56,9 +56,7 @@ class LineFilterParams:
 def _lines(values: wp.array(dtype=float), width: int, height: int, taps: wp.array(dtype=wp.vec2i), n_taps: int,
            k_dirs: int, min_taps: int, min_value: float, best: wp.array(dtype=float), best_k: wp.array(dtype=wp.int32),
            n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         b = float(wp.nan)
         bk = int(-1)

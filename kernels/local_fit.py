@@ -25,7 +25,7 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
-from weldseam.kernels._funcs import finite3
+from weldseam.kernels._funcs import chunk_span, finite3
 from weldseam.kernels.device import resolve_device, warp
 from weldseam.kernels.normals import _smallest_eigenvector
 
@@ -73,9 +73,7 @@ class LocalFitResult:
 def _fit(points: wp.array(dtype=wp.vec3), mask: wp.array(dtype=wp.uint8), width: int, height: int, r: int,
          stride: int, reach_scale: float, min_nb: int, residual: wp.array(dtype=float), normal: wp.array(dtype=wp.vec3),
          n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         e = float(wp.nan)
         nv = wp.vec3(wp.nan, wp.nan, wp.nan)

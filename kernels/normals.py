@@ -29,7 +29,7 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
-from weldseam.kernels._funcs import finite1, finite3
+from weldseam.kernels._funcs import chunk_span, finite1, finite3
 from weldseam.kernels._grid import bounding_box
 from weldseam.kernels.device import resolve_device, warp
 
@@ -103,9 +103,7 @@ def _depth_marks(points: wp.array(dtype=wp.vec3), width: int, height: int, facto
                  dist: wp.array(dtype=wp.int32), n: int, chunk: int):
     # A pixel is marked (distance 0) when PCL's depth-change test fails between it
     # and a right/lower neighbour, in either role; PCL tests pixels with x < W-1, y < H-1.
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         x = i % width
         y = i / width
@@ -167,9 +165,7 @@ def _chamfer_seq(dist: wp.array(dtype=wp.int32), width: int, height: int):
 def _chamfer_relax(src: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32), width: int, height: int,
                    n: int, chunk: int):
     # One Jacobi step of the same transform; k steps make every distance below 10 k exact.
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         x = i % width
         y = i / width
@@ -366,9 +362,7 @@ def _normals(points: wp.array(dtype=wp.vec3), dist: wp.array(dtype=wp.int32), ii
              width: int, height: int, method: int, smoothing: float, depth_dependent: int, border: int,
              wanted: wp.array(dtype=wp.uint8), all_wanted: int,
              normals: wp.array(dtype=wp.vec3), curvature: wp.array(dtype=float), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     W1 = width + 1
     while i < end:
         x = i % width

@@ -32,7 +32,7 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device
-from weldseam.kernels._funcs import finite3
+from weldseam.kernels._funcs import chunk_span, finite3
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -70,9 +70,7 @@ def _band_moments(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint
                   cols: int, plane: wp.vec4d, band: float, band_k: float, band_min: float, p0: wp.vec3d,
                   sums: wp.array(dtype=wp.float64), n: int, chunk: int):
     # Per-thread partial sums, then one atomic add per moment (few atomics on a GPU).
-    t = wp.tid()
-    e = t * chunk
-    end = wp.min(n, e + chunk)
+    e, end = chunk_span(wp.tid(), chunk, n)
     cnt = wp.float64(0.0)
     s = wp.vec3d()
     m = wp.mat33d()
@@ -102,9 +100,7 @@ def _band_histogram(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.ui
                     bins: wp.array(dtype=wp.int32), below: wp.array(dtype=wp.int32), n: int, chunk: int):
     # r = |h| / z^2 of the band's pixels into NBINS bins of ``width`` from ``lo``
     # (clamped at the top); ``below`` counts those under ``lo``.
-    t = wp.tid()
-    e = t * chunk
-    end = wp.min(n, e + chunk)
+    e, end = chunk_span(wp.tid(), chunk, n)
     while e < end:
         v = _band_height(points, valid, w, stride, cols, e, plane, band, 0.0, 0.0)
         if not wp.isnan(v[0]):

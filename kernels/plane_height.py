@@ -24,7 +24,7 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
-from weldseam.kernels._funcs import finite3
+from weldseam.kernels._funcs import chunk_span, finite3
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -70,9 +70,7 @@ class PlaneHeightParams:
 def _classify(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint8), plane: wp.vec4, k: float,
               seed_sigma: float, grow_sigma: float, min_height: float, table_sigma: float, table_floor: float,
               height: wp.array(dtype=float), flags: wp.array(dtype=wp.uint8), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         p = points[i]
         f = wp.uint8(0)
@@ -95,9 +93,7 @@ def _classify(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint8), 
 def _over_outline(points: wp.array(dtype=wp.vec3), height: wp.array(dtype=float), e1: wp.vec3, e2: wp.vec3,
                   hull: wp.array(dtype=wp.vec2), n_hull: int, slack: float, max_height: float,
                   flags: wp.array(dtype=wp.uint8), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         f = flags[i]
         if (f & wp.uint8(2)) != wp.uint8(0) and height[i] <= max_height:

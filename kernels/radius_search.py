@@ -30,7 +30,7 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_points, chunk_size, to_device, to_host
-from weldseam.kernels._funcs import FLT_MAX, finite3
+from weldseam.kernels._funcs import FLT_MAX, chunk_span, finite3
 from weldseam.kernels._grid import CellGrid, GridView, cell_of_key, column_window, query_cell
 from weldseam.kernels.device import resolve_device, warp
 
@@ -111,9 +111,7 @@ def _radius_query(g: GridView, queries: wp.array(dtype=wp.vec3), r2: float, excl
     # (columns by dx, dy; cells and targets ascending), so every device and every
     # run visits the same neighbours in the same order. The candidate test is
     # branch-free (selects): a mispredicted branch per candidate costs more than the test.
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         q = queries[i]
         cnt = int(0)
@@ -160,8 +158,7 @@ def _radius_query_cells(g: GridView, cell_start: wp.array(dtype=wp.int32), r2: f
     # candidates of neighbouring queries are the same, cache-hot targets. The
     # visiting order per query equals _radius_query's, hence the same results.
     t = wp.tid()
-    c = t * chunk
-    end = wp.min(n, c + chunk)
+    c, end = chunk_span(t, chunk, n)
     wb = t * 18
     while c < end:
         k0 = cell_start[c]
@@ -217,9 +214,7 @@ def _radius_query_all(targets: wp.array(dtype=wp.vec3), n_targets: int, queries:
     # _radius_query without the grid: every target, in index order (a strict ``<``
     # keeps the lower index on ties). NaN targets fail ``d2 <= r2`` and drop out.
     # (No max_nn cap: its result depends on the grid's visiting order.)
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         q = queries[i]
         cnt = int(0)
@@ -251,9 +246,7 @@ def _nan_queries(queries: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int3
                  centroid: wp.array(dtype=wp.vec3), shift: wp.array(dtype=wp.vec3),
                  shift_norm: wp.array(dtype=float), best_dist: wp.array(dtype=float),
                  best_idx: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         if not finite3(queries[i]):
             _store(i, queries[i], 0, wp.vec3(0.0, 0.0, 0.0), float(FLT_MAX), -1, count, centroid, shift, shift_norm,

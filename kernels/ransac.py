@@ -40,7 +40,7 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_points, to_device, to_host
-from weldseam.kernels._funcs import finite3
+from weldseam.kernels._funcs import chunk_span, finite3
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -171,9 +171,7 @@ def _distance(kind: int, m: wp.array(dtype=wp.float64), o: int, p: wp.vec3d, nrm
 def _candidate_flags(points: wp.array(dtype=wp.vec3), normals: wp.array(dtype=wp.vec3), use_normals: int,
                      mask: wp.array(dtype=wp.uint8), use_mask: int, flag: wp.array(dtype=wp.int32), n: int,
                      chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         f = 0
         if finite3(points[i]):
@@ -189,9 +187,7 @@ def _candidate_flags(points: wp.array(dtype=wp.vec3), normals: wp.array(dtype=wp
 @wp.kernel(enable_backward=False)
 def _compact_candidates(flag: wp.array(dtype=wp.int32), incl: wp.array(dtype=wp.int32),
                         cand: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         if flag[i] == 1:
             cand[incl[i] - 1] = i
@@ -203,9 +199,7 @@ def _gather_subset(points: wp.array(dtype=wp.vec3), normals: wp.array(dtype=wp.v
                    cand: wp.array(dtype=wp.int32), m: int, sub_p: wp.array(dtype=wp.vec3d),
                    sub_n: wp.array(dtype=wp.vec3d), n: int, chunk: int):
     # The scoring subset: candidates (t * m) / S for t < S, evenly strided.
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         j = cand[int((wp.int64(i) * wp.int64(m)) / wp.int64(n))]
         sub_p[i] = wp.vec3d(points[j])
@@ -335,9 +329,7 @@ def _score(models: wp.array(dtype=wp.float64), valid: wp.array(dtype=wp.int32), 
            weight: wp.float64, threshold: wp.float64, per_thread: int, scores: wp.array(dtype=wp.int32),
            n: int, chunk: int):
     # Element e = (hypothesis, block of per_thread subset points); scores add up atomically.
-    t = wp.tid()
-    e = t * chunk
-    end = wp.min(n, e + chunk)
+    e, end = chunk_span(wp.tid(), chunk, n)
     blocks = (n_sub + per_thread - 1) / per_thread
     while e < end:
         h = e / blocks
@@ -363,9 +355,7 @@ def _inliers(points: wp.array(dtype=wp.vec3), normals: wp.array(dtype=wp.vec3), 
              n: int, chunk: int):
     # Inlier flags over the candidates, plus the plane refit's moments of (p - ref):
     # count, sum q (3), sum q q^T (6), accumulated per thread then added atomically.
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     c = wp.float64(0.0)
     s0 = wp.float64(0.0)
     s1 = wp.float64(0.0)

@@ -35,7 +35,7 @@ import numpy as np
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_points, to_device, to_host
 from weldseam.kernels._grid import bounding_box
-from weldseam.kernels._funcs import cell_coord, finite3
+from weldseam.kernels._funcs import cell_coord, chunk_span, finite3
 from weldseam.kernels._sort import bit_width, sort_pairs
 from weldseam.kernels.device import resolve_device, warp
 
@@ -163,9 +163,7 @@ def _runs_seq(points: wp.array(dtype=wp.vec3), inv: wp.float64, lx: wp.int64, ly
 def _run_flags(points: wp.array(dtype=wp.vec3), inv: wp.float64, lx: wp.int64, ly: wp.int64, lz: wp.int64,
                sx: wp.int64, sy: wp.int64, packed: bool, pkey: wp.array(dtype=wp.int64),
                flag: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     prev = wp.int64(-1)
     if i > 0:
         prev = _point_key(points[i - 1], i - 1, inv, lx, ly, lz, sx, sy, packed)
@@ -186,9 +184,7 @@ def _runs_par(points: wp.array(dtype=wp.vec3), pkey: wp.array(dtype=wp.int64), f
               run_key: wp.array(dtype=wp.int64), run_val: wp.array(dtype=wp.int32),
               run_first: wp.array(dtype=wp.int32), run_sum: wp.array(dtype=wp.vec3d),
               run_count: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         if pkey[i] < wp.int64(0):
             point_run[i] = -1
@@ -217,9 +213,7 @@ def _runs_par(points: wp.array(dtype=wp.vec3), pkey: wp.array(dtype=wp.int64), f
 def _axis_keys(points: wp.array(dtype=wp.vec3), inv: wp.float64, lo: wp.int64, axis: int,
                run_first: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32),
                key: wp.array(dtype=wp.int64), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         key[i] = cell_coord(points[run_first[order[i]]][axis], inv) - lo
         i += 1
@@ -267,9 +261,7 @@ def _first_point(order: wp.array(dtype=wp.int32), run_first: wp.array(dtype=wp.i
 @wp.kernel(enable_backward=False)
 def _dense_keys(vincl: wp.array(dtype=wp.int32), key: wp.array(dtype=wp.int64), n: int, chunk: int):
     # Axis-by-axis path: replace the last axis key by the voxel rank so that equal keys mean one voxel.
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         key[i] = wp.int64(vincl[i])
         i += 1
@@ -326,9 +318,7 @@ def _voxels_seq(points: wp.array(dtype=wp.vec3), inv: wp.float64, packed: bool, 
 def _voxel_flags(points: wp.array(dtype=wp.vec3), inv: wp.float64, packed: bool, key: wp.array(dtype=wp.int64),
                  order: wp.array(dtype=wp.int32), run_first: wp.array(dtype=wp.int32),
                  flag: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         f = 1
         if i > 0:
@@ -345,9 +335,7 @@ def _voxels_par(vflag: wp.array(dtype=wp.int32), vincl: wp.array(dtype=wp.int32)
                 vox_sum: wp.array(dtype=wp.vec3d), vox_count: wp.array(dtype=wp.int32),
                 vox_first: wp.array(dtype=wp.int32), vox_start: wp.array(dtype=wp.int32),
                 keep: wp.array(dtype=wp.int32), min_points: int, n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         if vflag[i] == 1:
             v = vincl[i] - 1
@@ -383,9 +371,7 @@ def _outputs_par(points: wp.array(dtype=wp.vec3), inv: wp.float64, packed: bool,
                  keep: wp.array(dtype=wp.int32), kincl: wp.array(dtype=wp.int32),
                  centroids: wp.array(dtype=wp.vec3), counts: wp.array(dtype=wp.int32),
                  keys: wp.array(dtype=wp.int64), vmap: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         o = int(-1)
         if keep[i] == 1:
@@ -402,9 +388,7 @@ def _outputs_par(points: wp.array(dtype=wp.vec3), inv: wp.float64, packed: bool,
 
 @wp.kernel(enable_backward=False)
 def _remap_runs(run_voxel: wp.array(dtype=wp.int32), vmap: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         run_voxel[i] = vmap[run_voxel[i]]
         i += 1
@@ -413,9 +397,7 @@ def _remap_runs(run_voxel: wp.array(dtype=wp.int32), vmap: wp.array(dtype=wp.int
 @wp.kernel(enable_backward=False)
 def _point_voxel(point_run: wp.array(dtype=wp.int32), run_voxel: wp.array(dtype=wp.int32),
                  out: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         r = point_run[i]
         o = int(-1)
