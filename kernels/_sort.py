@@ -19,6 +19,32 @@ wp.set_module_options({"enable_backward": False})  # forward-only kernels: half 
 MAX_DIGIT_BITS = 14
 
 
+@wp.func
+def _count_digits(src: wp.array(dtype=wp.int64), hist: wp.array(dtype=wp.int32), shift: wp.int64, mask: wp.int64,
+                  n: int):
+    i = int(0)
+    while i < n:
+        d = int((src[i] >> shift) & mask)
+        hist[d] = hist[d] + 1
+        i += 1
+
+
+@wp.func
+def _scatter(src_keys: wp.array(dtype=wp.int64), src_values: wp.array(dtype=wp.int32),
+             dst_keys: wp.array(dtype=wp.int64), dst_values: wp.array(dtype=wp.int32), hist: wp.array(dtype=wp.int32),
+             shift: wp.int64, mask: wp.int64, n: int):
+    # hist holds each digit's next output position (the exclusive prefix sum of the counts).
+    i = int(0)
+    while i < n:
+        k = src_keys[i]
+        d = int((k >> shift) & mask)
+        dst = hist[d]
+        hist[d] = dst + 1
+        dst_keys[dst] = k
+        dst_values[dst] = src_values[i]
+        i += 1
+
+
 @wp.kernel(enable_backward=False)
 def _lsd_radix_sort_cpu(keys: wp.array(dtype=wp.int64), values: wp.array(dtype=wp.int32),
                         keys_tmp: wp.array(dtype=wp.int64), values_tmp: wp.array(dtype=wp.int32),
@@ -35,17 +61,10 @@ def _lsd_radix_sort_cpu(keys: wp.array(dtype=wp.int64), values: wp.array(dtype=w
         while b < nb:
             hist[b] = 0
             b += 1
-        i = int(0)
         if p % 2 == 0:
-            while i < n:
-                d = int((keys[i] >> shift) & mask)
-                hist[d] = hist[d] + 1
-                i += 1
+            _count_digits(keys, hist, shift, mask, n)
         else:
-            while i < n:
-                d = int((keys_tmp[i] >> shift) & mask)
-                hist[d] = hist[d] + 1
-                i += 1
+            _count_digits(keys_tmp, hist, shift, mask, n)
         total = int(0)
         b = int(0)
         while b < nb:
@@ -53,25 +72,10 @@ def _lsd_radix_sort_cpu(keys: wp.array(dtype=wp.int64), values: wp.array(dtype=w
             hist[b] = total
             total += c
             b += 1
-        i = int(0)
         if p % 2 == 0:
-            while i < n:
-                k = keys[i]
-                d = int((k >> shift) & mask)
-                dst = hist[d]
-                hist[d] = dst + 1
-                keys_tmp[dst] = k
-                values_tmp[dst] = values[i]
-                i += 1
+            _scatter(keys, values, keys_tmp, values_tmp, hist, shift, mask, n)
         else:
-            while i < n:
-                k = keys_tmp[i]
-                d = int((k >> shift) & mask)
-                dst = hist[d]
-                hist[d] = dst + 1
-                keys[dst] = k
-                values[dst] = values_tmp[i]
-                i += 1
+            _scatter(keys_tmp, values_tmp, keys, values, hist, shift, mask, n)
     if passes % 2 == 1:
         i = int(0)
         while i < n:
