@@ -13,6 +13,7 @@ from typing import Any, Callable
 import numpy as np
 
 from weldseam.kernels._arrays import BufferCache, to_host
+from weldseam.kernels._compact import inclusive_scan
 from weldseam.kernels._funcs import chunk_span, uf_root
 from weldseam.kernels._sort import bit_width, sort_pairs
 from weldseam.kernels.device import warp
@@ -109,9 +110,7 @@ def rank_components(cache: BufferCache, launch: Callable, parent: Any, idx: Any,
         valid = c.get("cc.valid_dummy", 1, wp.uint8)
     launch(_select, n, [parent, size, int(min_size), int(min(max_size, np.iinfo(np.int32).max)), valid,
                         int(use_valid), flag])
-    incl = c.get("cc.incl", n, wp.int32)
-    wp.utils.array_scan(flag, incl, inclusive=True)
-    k = int(incl[n - 1:n].numpy()[0])
+    incl, k = inclusive_scan(c, "cc.incl", flag, n)
     if k == 0:
         return np.zeros(0, np.int32)
     bw = bit_width(n_total)

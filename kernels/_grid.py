@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.kernels._arrays import ChunkedEngine
+from weldseam.kernels._compact import flagged_positions, inclusive_scan
 from weldseam.kernels._funcs import FLT_MAX, cell_coord, chunk_span, finite3
 from weldseam.kernels._sort import bit_width, sort_pairs
 from weldseam.kernels.device import warp
@@ -244,18 +245,6 @@ def _cell_flags(key: wp.array(dtype=wp.int64), flag: wp.array(dtype=wp.int32), n
         i += 1
 
 
-@wp.kernel(enable_backward=False)
-def _cell_starts(flag: wp.array(dtype=wp.int32), incl: wp.array(dtype=wp.int32), total: int,
-                 cell_start: wp.array(dtype=wp.int32), n: int, chunk: int):
-    i, end = chunk_span(wp.tid(), chunk, n)
-    while i < end:
-        if flag[i] == 1:
-            cell_start[incl[i] - 1] = i
-        if i == n - 1:
-            cell_start[total] = n
-        i += 1
-
-
 @wp.func
 def cell_of_key(g: GridView, key: wp.int64) -> wp.vec3l:
     """Cell coordinates (relative to the grid's origin) of a packed key."""
@@ -328,10 +317,8 @@ class CellGrid(ChunkedEngine):
             return c.get(self.prefix + ".cell_start", 1, wp.int32), 0
         flag = c.get(self.prefix + ".cflag", n, wp.int32)
         self._launch(_cell_flags, n, [self.view.key, flag])
-        incl = c.get(self.prefix + ".cincl", n, wp.int32)
-        wp.utils.array_scan(flag, incl, inclusive=True)
-        total = int(incl[n - 1:n].numpy()[0])
+        incl, total = inclusive_scan(c, self.prefix + ".cincl", flag, n)
         starts = c.get(self.prefix + ".cell_start", total + 1, wp.int32)
-        self._launch(_cell_starts, n, [flag, incl, total, starts])
+        self._launch(flagged_positions, n, [flag, incl, starts])  # and n, where the last cell ends
         self.n_cells = total
         return starts, total

@@ -40,6 +40,7 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_points, to_device, to_host
+from weldseam.kernels._compact import flagged_positions, inclusive_scan
 from weldseam.kernels._funcs import chunk_span, finite3
 from weldseam.kernels.device import resolve_device, warp
 
@@ -181,16 +182,6 @@ def _candidate_flags(points: wp.array(dtype=wp.vec3), normals: wp.array(dtype=wp
             if use_mask == 1 and mask[i] == wp.uint8(0):
                 f = 0
         flag[i] = f
-        i += 1
-
-
-@wp.kernel(enable_backward=False)
-def _compact_candidates(flag: wp.array(dtype=wp.int32), incl: wp.array(dtype=wp.int32),
-                        cand: wp.array(dtype=wp.int32), n: int, chunk: int):
-    i, end = chunk_span(wp.tid(), chunk, n)
-    while i < end:
-        if flag[i] == 1:
-            cand[incl[i] - 1] = i
         i += 1
 
 
@@ -452,13 +443,11 @@ class _Engine(ChunkedEngine):
 
         flag = c.get("flag", n_all, wp.int32)
         self._launch(_candidate_flags, n_all, [p_d, n_d, int(use_normals), m_d, int(mask is not None), flag])
-        incl = c.get("incl", n_all, wp.int32)
-        wp.utils.array_scan(flag, incl, inclusive=True)
-        m = int(incl[n_all - 1:n_all].numpy()[0])
+        incl, m = inclusive_scan(c, "incl", flag, n_all)
         if m < s:
             return none
         cand = c.get("cand", m, wp.int32)
-        self._launch(_compact_candidates, n_all, [flag, incl, cand])
+        self._launch(flagged_positions, n_all, [flag, incl, cand])
         n_sub = min(m, SCORE_POINTS)
         sub_p = c.get("sub_p", n_sub, wp.vec3d)
         sub_n = c.get("sub_n", n_sub if use_normals else 1, wp.vec3d)

@@ -34,6 +34,7 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_points, to_device, to_host
+from weldseam.kernels._compact import inclusive_scan
 from weldseam.kernels._grid import bounding_box
 from weldseam.kernels._funcs import cell_coord, chunk_span, finite3
 from weldseam.kernels._sort import bit_width, sort_pairs
@@ -418,11 +419,6 @@ class _Engine(ChunkedEngine):
     def _single(self, kernel, inputs: list) -> None:
         wp.launch(kernel, dim=1, inputs=inputs, device=self.device)
 
-    def _scan(self, name: str, flags: Any, n: int) -> tuple[Any, int]:
-        out = self.cache.get(name, n, wp.int32)
-        wp.utils.array_scan(flags, out, inclusive=True)
-        return out, int(out[n - 1:n].numpy()[0])
-
     def run(self, points: Any, leaf_size: float, min_points: int) -> VoxelResult:
         c = self.cache
         pts = as_points(points)
@@ -458,7 +454,7 @@ class _Engine(ChunkedEngine):
             pkey = c.get("pkey", n, wp.int64)
             flag = c.get("flag", n, wp.int32)
             self._launch(_run_flags, n, [pts_d, *key_args, pkey, flag])
-            incl, n_runs = self._scan("incl", flag, n)
+            incl, n_runs = inclusive_scan(c, "incl", flag, n)
             self._launch(_runs_par, n, [pts_d, pkey, flag, incl, point_run, run_key, run_val, run_first, run_sum,
                                         run_count])
         else:
@@ -479,7 +475,7 @@ class _Engine(ChunkedEngine):
             if not self.parallel:
                 vflag = c.get("vflag", r, wp.int32)
                 self._launch(_voxel_flags, r, [pts_d, inv, packed, run_key, run_val, run_first, vflag])
-                vincl, _ = self._scan("vincl", vflag, r)
+                vincl, _ = inclusive_scan(c, "vincl", vflag, r)
                 self._launch(_dense_keys, r, [vincl, run_key])
 
         run_voxel = c.get("run_voxel", r, wp.int32)
@@ -487,7 +483,7 @@ class _Engine(ChunkedEngine):
         if self.parallel:
             vflag = c.get("vflag", r, wp.int32)
             self._launch(_voxel_flags, r, [pts_d, inv, packed, run_key, run_val, run_first, vflag])
-            vincl, m = self._scan("vincl", vflag, r)
+            vincl, m = inclusive_scan(c, "vincl", vflag, r)
             vox_sum = c.get("vox_sum", m, wp.vec3d)
             vox_count = c.get("vox_count", m, wp.int32)
             vox_first = c.get("vox_first", m, wp.int32)
@@ -495,7 +491,7 @@ class _Engine(ChunkedEngine):
             keep = c.get("keep", m, wp.int32)
             self._launch(_voxels_par, r, [vflag, vincl, run_val, run_first, run_sum, run_count, run_voxel, vox_sum,
                                           vox_count, vox_first, vox_start, keep, int(min_points)])
-            kincl, k = self._scan("kincl", keep, m)
+            kincl, k = inclusive_scan(c, "kincl", keep, m)
             centroids = c.get("centroids", max(k, 1), wp.vec3)
             counts = c.get("counts", max(k, 1), wp.int32)
             keys = c.get("keys", 3 * max(k, 1), wp.int64)
