@@ -102,6 +102,24 @@ def _store(o: int, q: wp.vec3, cnt: int, s: wp.vec3, bd: float, bi: int, count: 
     best_idx[o] = bi
 
 
+@wp.func
+def _visit(g: GridView, m: int, d: wp.vec3, d2: float, inside: bool, max_nn: int, nearest: int, cnt: int,
+           s: wp.vec3, bd: float, bi: int):
+    # One grid candidate (sorted position m, offset d from the query) of the two grid
+    # queries: the nearest so far (ties to the lower original index), then the capped,
+    # branch-free count and sum. Returns the updated (cnt, s, bd, bi).
+    if nearest != 0:
+        j = g.idx[m]
+        better = inside and (d2 < bd or (d2 == bd and j < bi))
+        bd = wp.where(better, d2, bd)
+        bi = wp.where(better, j, bi)
+    if max_nn != 0:
+        inside = inside and cnt < max_nn
+    cnt += wp.where(inside, 1, 0)
+    s += d * wp.where(inside, 1.0, 0.0)
+    return cnt, s, bd, bi
+
+
 @wp.kernel(enable_backward=False)
 def _radius_query(g: GridView, queries: wp.array(dtype=wp.vec3), r2: float, exclude: int, max_nn: int,
                   nearest: int, count: wp.array(dtype=wp.int32), centroid: wp.array(dtype=wp.vec3),
@@ -128,20 +146,11 @@ def _radius_query(g: GridView, queries: wp.array(dtype=wp.vec3), r2: float, excl
                         d = g.pos[k] - q
                         d2 = wp.dot(d, d)
                         inside = d2 <= r2
-                        if exclude != 0 or nearest != 0:
-                            j = g.idx[k]
-                            if exclude == 1:
-                                inside = inside and j != i
-                            if exclude == 2:
-                                inside = inside and d2 > 0.0
-                            if nearest != 0:
-                                better = inside and (d2 < bd or (d2 == bd and j < bi))
-                                bd = wp.where(better, d2, bd)
-                                bi = wp.where(better, j, bi)
-                        if max_nn != 0:
-                            inside = inside and cnt < max_nn
-                        cnt += wp.where(inside, 1, 0)
-                        s += d * wp.where(inside, 1.0, 0.0)
+                        if exclude == 1:
+                            inside = inside and g.idx[k] != i
+                        if exclude == 2:
+                            inside = inside and d2 > 0.0
+                        cnt, s, bd, bi = _visit(g, k, d, d2, inside, max_nn, nearest, cnt, s, bd, bi)
                         k += 1
         _store(i, q, cnt, s, bd, bi, count, centroid, shift, shift_norm, best_dist, best_idx)
         i += 1
@@ -188,15 +197,7 @@ def _radius_query_cells(g: GridView, cell_start: wp.array(dtype=wp.int32), r2: f
                     inside = d2 <= r2
                     if exclude != 0:
                         inside = inside and m != k
-                    if nearest != 0:
-                        jj = g.idx[m]
-                        better = inside and (d2 < bd or (d2 == bd and jj < bi))
-                        bd = wp.where(better, d2, bd)
-                        bi = wp.where(better, jj, bi)
-                    if max_nn != 0:
-                        inside = inside and cnt < max_nn
-                    cnt += wp.where(inside, 1, 0)
-                    s += d * wp.where(inside, 1.0, 0.0)
+                    cnt, s, bd, bi = _visit(g, m, d, d2, inside, max_nn, nearest, cnt, s, bd, bi)
                     m += 1
                 j += 1
             o = g.idx[k]
@@ -279,10 +280,8 @@ class _Engine(ChunkedEngine):
         }
         r2 = float(np.float32(radius) * np.float32(radius))
         outs = [out["count"], out["centroid"], out["shift"], out["shift_norm"], out["distance"], out["index"]]
-        if nq and brute:
-            chunk = chunk_size("cuda" if self.parallel else self.device, nq)
-            wp.launch(_radius_query_all, dim=(nq + chunk - 1) // chunk, device=self.device,
-                      inputs=[t_d, nt, q_d, r2, int(exclude), int(nearest), *outs, nq, chunk])
+        if brute:
+            self._launch(_radius_query_all, nq, [t_d, nt, q_d, r2, int(exclude), int(nearest), *outs])
         elif nq and targets is None:
             # Same set: query cell by cell (finite queries), then mark the NaN ones.
             starts, n_cells = self.grid.cells()
@@ -293,12 +292,9 @@ class _Engine(ChunkedEngine):
                 wp.launch(_radius_query_cells, dim=threads, device=self.device,
                           inputs=[self.grid.view, starts, r2, int(exclude != 0), int(max_nn), int(nearest), win,
                                   *outs, n_cells, chunk])
-            chunk = chunk_size("cuda" if self.parallel else self.device, nq)
-            wp.launch(_nan_queries, dim=(nq + chunk - 1) // chunk, device=self.device, inputs=[q_d, *outs, nq, chunk])
-        elif nq:
-            chunk = chunk_size("cuda" if self.parallel else self.device, nq)
-            wp.launch(_radius_query, dim=(nq + chunk - 1) // chunk, device=self.device,
-                      inputs=[self.grid.view, q_d, r2, int(exclude), int(max_nn), int(nearest), *outs, nq, chunk])
+            self._launch(_nan_queries, nq, [q_d, *outs])
+        else:
+            self._launch(_radius_query, nq, [self.grid.view, q_d, r2, int(exclude), int(max_nn), int(nearest), *outs])
         return out
 
 
