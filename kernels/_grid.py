@@ -253,6 +253,27 @@ def cell_of_key(g: GridView, key: wp.int64) -> wp.vec3l:
     return wp.vec3l(key >> g.sx, (key >> g.sy) & ymask, key & zmask)
 
 
+@wp.func
+def cell_windows(g: GridView, cell_start: wp.array(dtype=wp.int32), c: int, first_column: int,
+                 win: wp.array(dtype=wp.int32), wb: int):
+    """``(k0, k1)``, the sorted positions of occupied cell ``c`` (``cells()``), after storing
+    into ``win[wb:]`` the ``column_window`` pairs of the columns ``j = first_column .. 8``
+    around it, ``j = 3 (dx + 1) + (dy + 1)``: from 0 all nine; from 4 the cell's own
+    column and the four with larger keys, (0, +1) and (+1, *). A walk over the cells
+    finds these windows once per cell instead of once per point."""
+    k0 = cell_start[c]
+    k1 = cell_start[c + 1]
+    cc = cell_of_key(g, g.key[k0])
+    j = first_column
+    while j < 9:
+        w = column_window(g, cc[0] + wp.int64(j / 3 - 1), cc[1] + wp.int64(j % 3 - 1), cc[2])
+        o = wb + 2 * (j - first_column)
+        win[o] = w[0]
+        win[o + 1] = w[1]
+        j += 1
+    return k0, k1
+
+
 class CellGrid(ChunkedEngine):
     """Device-side grid over a point set; ``build(points, h)`` then pass ``view`` to kernels."""
 

@@ -26,7 +26,7 @@ from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_points, chunk_size, to_device, to_host
 from weldseam.kernels._components import iota, rank_components
 from weldseam.kernels._funcs import chunk_span, uf_union
-from weldseam.kernels._grid import CellGrid, GridView, cell_of_key, column_window
+from weldseam.kernels._grid import CellGrid, GridView, cell_windows
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -81,25 +81,12 @@ def _unions(g: GridView, cell_start: wp.array(dtype=wp.int32), tol2: float, win:
     # Node k = sorted position; one cell after another, so the column windows are
     # found once per cell. Each pair is joined once, from its smaller end: of the 9
     # columns only the own column (positions after k) and the 4 columns with larger
-    # keys, (0, +1) and (+1, *), can hold later positions.
+    # keys, (0, +1) and (+1, *), can hold later positions: cell_windows from column 4.
     t = wp.tid()
     c, end = chunk_span(t, chunk, n)
     wb = t * 10
     while c < end:
-        k0 = cell_start[c]
-        k1 = cell_start[c + 1]
-        cc = cell_of_key(g, g.key[k0])
-        o = int(0)
-        while o < 5:
-            ox = int(0)
-            oy = o
-            if o >= 2:
-                ox = 1
-                oy = o - 3
-            w = column_window(g, cc[0] + wp.int64(ox), cc[1] + wp.int64(oy), cc[2])
-            win[wb + 2 * o] = w[0]
-            win[wb + 2 * o + 1] = w[1]
-            o += 1
+        k0, k1 = cell_windows(g, cell_start, c, 4, win, wb)
         k = k0
         while k < k1:
             q = g.pos[k]

@@ -31,7 +31,7 @@ import numpy as np
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_points, chunk_size, to_device, to_host
 from weldseam.kernels._funcs import FLT_MAX, chunk_span, finite3
-from weldseam.kernels._grid import CellGrid, GridView, cell_of_key, column_window, query_cell
+from weldseam.kernels._grid import CellGrid, GridView, cell_windows, column_window, query_cell
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -170,16 +170,7 @@ def _radius_query_cells(g: GridView, cell_start: wp.array(dtype=wp.int32), r2: f
     c, end = chunk_span(t, chunk, n)
     wb = t * 18
     while c < end:
-        k0 = cell_start[c]
-        k1 = cell_start[c + 1]
-        cc = cell_of_key(g, g.key[k0])
-        j = int(0)
-        while j < 9:
-            # j = 3 (dx + 1) + (dy + 1): the same column order as _radius_query
-            w = column_window(g, cc[0] + wp.int64(j / 3 - 1), cc[1] + wp.int64(j % 3 - 1), cc[2])
-            win[wb + 2 * j] = w[0]
-            win[wb + 2 * j + 1] = w[1]
-            j += 1
+        k0, k1 = cell_windows(g, cell_start, c, 0, win, wb)  # all 9 columns, in _radius_query's order
         k = k0
         while k < k1:
             q = g.pos[k]
