@@ -14,7 +14,7 @@ import numpy as np
 
 from weldseam.kernels._arrays import BufferCache, to_host
 from weldseam.kernels._compact import inclusive_scan
-from weldseam.kernels._funcs import chunk_span, uf_root
+from weldseam.kernels._funcs import chunk_span, uf_root, unmasked
 from weldseam.kernels._sort import bit_width, sort_pairs
 from weldseam.kernels.device import warp
 
@@ -42,10 +42,8 @@ def _select(parent: wp.array(dtype=wp.int32), size: wp.array(dtype=wp.int32), mi
     k, end = chunk_span(wp.tid(), chunk, n)
     while k < end:
         f = 0
-        if parent[k] == k and size[k] >= min_size and size[k] <= max_size:
+        if parent[k] == k and size[k] >= min_size and size[k] <= max_size and unmasked(valid, use_valid, k):
             f = 1
-            if use_valid == 1 and valid[k] == wp.uint8(0):
-                f = 0
         flag[k] = f
         k += 1
 

@@ -36,6 +36,16 @@ def finite3(p: wp.vec3) -> bool:
 
 
 @wp.func
+def unmasked(mask: wp.array(dtype=wp.uint8), use_mask: int, i: int) -> bool:
+    """Element ``i`` passes an optional mask: none is in use, or ``mask[i]`` is set.
+    (Warp's ``and``/``or`` evaluate both sides, so an unused mask, a one-element
+    placeholder, is only read behind this ``if``.)"""
+    if use_mask == 0:
+        return True
+    return mask[i] != wp.uint8(0)
+
+
+@wp.func
 def cell_coord(v: float, inv: wp.float64) -> wp.int64:
     """``floor(v * inv)`` in float64, as a 64-bit integer (voxel and grid cell coordinates)."""
     return wp.int64(wp.floor(wp.float64(v) * inv))

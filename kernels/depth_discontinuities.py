@@ -26,7 +26,7 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
-from weldseam.kernels._funcs import chunk_span
+from weldseam.kernels._funcs import chunk_span, unmasked
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -100,7 +100,7 @@ def _jumps(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint8), whe
     while i < end:
         y = i / w
         x = i - y * w
-        if _valid_at(points, valid, y, x, h, w) and (use_where == 0 or where[i] != wp.uint8(0)):
+        if _valid_at(points, valid, y, x, h, w) and unmasked(where, use_where, i):
             p = points[i]
             fp = p[2] * inv_focal
             for k in range(4):

@@ -41,7 +41,7 @@ import numpy as np
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_points, to_device, to_host
 from weldseam.kernels._compact import flagged_positions, inclusive_scan
-from weldseam.kernels._funcs import chunk_span, finite3
+from weldseam.kernels._funcs import chunk_span, finite3, unmasked
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -179,7 +179,7 @@ def _candidate_flags(points: wp.array(dtype=wp.vec3), normals: wp.array(dtype=wp
             f = 1
             if use_normals == 1 and not finite3(normals[i]):
                 f = 0
-            if use_mask == 1 and mask[i] == wp.uint8(0):
+            if not unmasked(mask, use_mask, i):
                 f = 0
         flag[i] = f
         i += 1
