@@ -229,30 +229,37 @@ def _feature(points: wp.array(dtype=wp.vec3), i: int, x: int, y: int, width: int
     return wp.float64(g[c - 1])
 
 
+@wp.func
+def _row_sums(points: wp.array(dtype=wp.vec3), width: int, height: int, method: int, o: wp.vec3d, y: int,
+              ii: wp.array(dtype=wp.float64)):
+    # The row prefix sums R(y, x) into row y + 1 of ii, its column 0 zero.
+    base = (y + 1) * (width + 1) * NCH
+    for f in range(NCH):
+        ii[base + f] = wp.float64(0.0)
+    x = int(0)
+    while x < width:
+        i = y * width + x
+        k = base + (x + 1) * NCH
+        for f in range(NCH):
+            ii[k + f] = ii[k - NCH + f] + _feature(points, i, x, y, width, height, method, o, f)
+        x += 1
+
+
 @wp.kernel(enable_backward=False)
 def _integral_seq(points: wp.array(dtype=wp.vec3), width: int, height: int, method: int, o: wp.vec3d,
                   ii: wp.array(dtype=wp.float64)):
     # ii is (H+1) x (W+1) x NCH, row 0 and column 0 zero. Row y+1 first receives
     # the row prefix sums R(y, x), then I(y+1, x) = I(y, x) + R(y, x): the same
     # additions, in the same order, as the parallel plan.
-    W1 = width + 1
-    up = W1 * NCH
+    up = (width + 1) * NCH
     x = int(0)
     while x < up:
         ii[x] = wp.float64(0.0)
         x += 1
     y = int(0)
     while y < height:
+        _row_sums(points, width, height, method, o, y, ii)
         base = (y + 1) * up
-        for f in range(NCH):
-            ii[base + f] = wp.float64(0.0)
-        x = int(0)
-        while x < width:
-            i = y * width + x
-            k = base + (x + 1) * NCH
-            for f in range(NCH):
-                ii[k + f] = ii[k - NCH + f] + _feature(points, i, x, y, width, height, method, o, f)
-            x += 1
         x = int(0)
         while x < up:
             ii[base + x] = ii[base - up + x] + ii[base + x]
@@ -263,23 +270,15 @@ def _integral_seq(points: wp.array(dtype=wp.vec3), width: int, height: int, meth
 @wp.kernel(enable_backward=False)
 def _integral_rows(points: wp.array(dtype=wp.vec3), width: int, height: int, method: int, o: wp.vec3d,
                    ii: wp.array(dtype=wp.float64)):
-    # Parallel plan, step 1: row prefix sums R(y, x) into row y + 1 (one thread per row).
+    # Parallel plan, step 1: row prefix sums R(y, x) into row y + 1 (one thread per row);
+    # the first thread also zeroes row 0.
     y = wp.tid()
-    W1 = width + 1
-    base = (y + 1) * W1 * NCH
-    for f in range(NCH):
-        ii[base + f] = wp.float64(0.0)
-        if y == 0:
-            ii[f] = wp.float64(0.0)
-    x = int(0)
-    while x < width:
-        i = y * width + x
-        k = base + (x + 1) * NCH
-        for f in range(NCH):
-            ii[k + f] = ii[k - NCH + f] + _feature(points, i, x, y, width, height, method, o, f)
-            if y == 0:
-                ii[(x + 1) * NCH + f] = wp.float64(0.0)
-        x += 1
+    if y == 0:
+        x = int(0)
+        while x < (width + 1) * NCH:
+            ii[x] = wp.float64(0.0)
+            x += 1
+    _row_sums(points, width, height, method, o, y, ii)
 
 
 @wp.kernel(enable_backward=False)
