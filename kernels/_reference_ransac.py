@@ -104,31 +104,26 @@ def _angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def distances(kind: str, model: np.ndarray, p: np.ndarray, n: np.ndarray | None, weight: float) -> np.ndarray:
-    """Distance of points ``p`` (P, 3) to each model (H, k) -> (H, P) (PCL's SACMODEL_* distances)."""
+    """Distance of points ``p`` (P, 3) to each model (H, k) -> (H, P) (PCL's SACMODEL_* distances).
+
+    With normals ``n`` the distance blends in the angle between each normal and the
+    model's normal direction at the point (the plane's normal, the sphere's radius,
+    the cylinder's perpendicular): PCL's normal_distance_weight."""
     model = np.atleast_2d(model)
     if kind == "plane":
         d = np.abs(p @ model[:, :3].T + model[:, 3]).T
-        if n is not None:
-            ang = _angle(n[None, :, :], model[:, None, :3])
-            d = np.abs(weight * ang + (1 - weight) * d)
-        return d
-    if kind == "sphere":
+        direction = model[:, None, :3]
+    elif kind == "sphere":
+        direction = p[None, :, :] - model[:, None, :3]
+        d = np.abs(np.linalg.norm(direction, axis=2) - model[:, 3:4])
+    else:  # cylinder
         v = p[None, :, :] - model[:, None, :3]
-        r = np.linalg.norm(v, axis=2)
-        d = np.abs(r - model[:, 3:4])
-        if n is not None:
-            ang = _angle(n[None, :, :], v)
-            d = np.abs(weight * ang + (1 - weight) * d)
-        return d
-    # cylinder
-    v = p[None, :, :] - model[:, None, :3]
-    ax = model[:, None, 3:6]
-    along = (v * ax).sum(axis=2, keepdims=True)
-    perp = v - along * ax
-    dist = np.linalg.norm(perp, axis=2)
-    d = np.abs(dist - model[:, 6:7])
+        ax = model[:, None, 3:6]
+        along = (v * ax).sum(axis=2, keepdims=True)
+        direction = v - along * ax
+        d = np.abs(np.linalg.norm(direction, axis=2) - model[:, 6:7])
     if n is not None:
-        ang = _angle(n[None, :, :], perp)
+        ang = _angle(n[None, :, :], direction)
         d = np.abs(weight * ang + (1 - weight) * d)
     return d
 
