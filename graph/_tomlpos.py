@@ -45,29 +45,31 @@ def _split_key(text: str) -> list[str] | None:
     return parts or None
 
 
-def _strip_comment(line: str) -> str:
-    out, quote = [], None
-    for ch in line:
+def _outside_strings(text: str):
+    """``(index, character)`` of every character of ``text`` outside a quoted string
+    (``"..."`` or ``'...'``, the quotes counted inside): the one scan that comments,
+    ``=``, commas and brackets are looked for with."""
+    quote = None
+    for i, ch in enumerate(text):
         if quote:
             if ch == quote:
                 quote = None
         elif ch in "\"'":
             quote = ch
-        elif ch == "#":
-            break
-        out.append(ch)
-    return "".join(out)
+        else:
+            yield i, ch
+
+
+def _strip_comment(line: str) -> str:
+    for i, ch in _outside_strings(line):
+        if ch == "#":
+            return line[:i]
+    return line
 
 
 def _split_assignment(line: str) -> tuple[str, str] | None:
-    quote = None
-    for i, ch in enumerate(line):
-        if quote:
-            if ch == quote:
-                quote = None
-        elif ch in "\"'":
-            quote = ch
-        elif ch == "=":
+    for i, ch in _outside_strings(line):
+        if ch == "=":
             return line[:i], line[i + 1:]
     return None
 
@@ -77,27 +79,20 @@ def _inline_keys(value: str) -> list[tuple[list[str], str]]:
     value = value.strip()
     if not value.startswith("{"):
         return []
-    body, depth, quote, items, cur = value[1:], 0, None, [], []
-    for ch in body:
-        if quote:
-            cur.append(ch)
-            if ch == quote:
-                quote = None
-            continue
-        if ch in "\"'":
-            quote = ch
-        elif ch in "[{":
+    body = value[1:]
+    items, start, end, depth = [], 0, len(body), 0
+    for i, ch in _outside_strings(body):
+        if ch in "[{":
             depth += 1
         elif ch in "]}":
             if depth == 0:
+                end = i
                 break
             depth -= 1
         elif ch == "," and depth == 0:
-            items.append("".join(cur))
-            cur = []
-            continue
-        cur.append(ch)
-    items.append("".join(cur))
+            items.append(body[start:i])
+            start = i + 1
+    items.append(body[start:end])
     out = []
     for item in items:
         kv = _split_assignment(item)
@@ -109,14 +104,9 @@ def _inline_keys(value: str) -> list[tuple[list[str], str]]:
 
 
 def _bracket_balance(value: str) -> int:
-    depth, quote = 0, None
-    for ch in value:
-        if quote:
-            if ch == quote:
-                quote = None
-        elif ch in "\"'":
-            quote = ch
-        elif ch in "[{":
+    depth = 0
+    for _, ch in _outside_strings(value):
+        if ch in "[{":
             depth += 1
         elif ch in "]}":
             depth -= 1
