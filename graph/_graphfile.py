@@ -282,6 +282,19 @@ def _unknown(ctx: _Ctx, table: dict, allowed: set, where: tuple, what: str) -> N
             raise ctx.error(where + (key,), f"unknown key {key!r} in {what} (allowed: {', '.join(sorted(allowed))})")
 
 
+def _port_table(ctx: _Ctx, table: dict, where: tuple, kind: str, declared: dict, nname: str, spec: str,
+                form: str) -> dict:
+    """A node's ``inputs`` or ``outputs`` table (``kind``), every key a port its class declares."""
+    doc = table.get(kind, {})
+    if not isinstance(doc, dict):
+        raise ctx.error(where + (kind,), f"{kind} must be a table: {form}")
+    for port in doc:
+        if port not in declared:
+            raise ctx.error(where + (kind, port), f"node {nname!r} ({spec}) has no {kind[:-1]} {port!r} "
+                                                  f"({kind}: {', '.join(declared) or 'none'})")
+    return doc
+
+
 def _zenoh(ctx: _Ctx, table: Any, where: tuple, base: ZenohSettings) -> ZenohSettings:
     if not isinstance(table, dict):
         raise ctx.error(where, "[zenoh] must be a table")
@@ -417,13 +430,7 @@ def parse_graph(doc: dict[str, Any], ctx: _Ctx) -> GraphSpec:
         for port, qos in {**dict(cls.inputs), **dict(cls.outputs)}.items():
             if qos not in QOS:
                 raise ctx.error(where + ("node",), f"{spec} declares port {port!r} with unknown QoS {qos!r}")
-        outs_doc = table.get("outputs", {})
-        if not isinstance(outs_doc, dict):
-            raise ctx.error(where + ("outputs",), "outputs must be a table: port = \"key\" or {key, qos}")
-        for port in outs_doc:
-            if port not in cls.outputs:
-                raise ctx.error(where + ("outputs", port),
-                                f"node {nname!r} ({spec}) has no output {port!r} (outputs: {', '.join(cls.outputs) or 'none'})")
+        outs_doc = _port_table(ctx, table, where, "outputs", cls.outputs, nname, spec, 'port = "key" or {key, qos}')
         outs: dict[str, OutputSpec] = {}
         for port, qos in cls.outputs.items():
             at = where + ("outputs", port)
@@ -452,13 +459,8 @@ def parse_graph(doc: dict[str, Any], ctx: _Ctx) -> GraphSpec:
     nodes: dict[str, NodeSpec] = {}
     for where, table, spec, cls in raw:
         nname = table["name"]
-        ins_doc = table.get("inputs", {})
-        if not isinstance(ins_doc, dict):
-            raise ctx.error(where + ("inputs",), "inputs must be a table: port = \"node/port\" or a key expression")
-        for port in ins_doc:
-            if port not in cls.inputs:
-                raise ctx.error(where + ("inputs", port),
-                                f"node {nname!r} ({spec}) has no input {port!r} (inputs: {', '.join(cls.inputs) or 'none'})")
+        ins_doc = _port_table(ctx, table, where, "inputs", cls.inputs, nname, spec,
+                              'port = "node/port" or a key expression')
         optional = set(getattr(cls, "optional_inputs", ()) or ())
         watchdogs = dict(getattr(cls, "watchdog", {}) or {})
         ins: dict[str, InputSpec] = {}
