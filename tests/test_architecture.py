@@ -57,3 +57,15 @@ def test_an_upward_import_breaks_the_layers_contract(tmp_path):
     done = _lint(root)
     assert done.returncode != 0
     assert "weldseam.cloud.io -> weldseam.recording.reader" in done.stdout, done.stdout
+
+
+def test_help_imports_nothing_heavy():
+    """``weldseam --help`` builds every command's parser, which must stay instant: the
+    command modules and the packages they live in load NumPy, Warp and Zenoh lazily."""
+    probe = ("import sys\n"
+             "from weldseam.cli import build_parser\n"
+             "build_parser()\n"
+             "print(' '.join(m for m in ('numpy', 'warp', 'zenoh', 'jax') if m in sys.modules))\n")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "", f"weldseam --help imports {done.stdout.strip()}"
