@@ -19,7 +19,7 @@ from weldseam.graph._graphfile import GraphSpec, NodeSpec, ZenohSettings, load_g
 from weldseam.graph._node import EXIT_FATAL, FatalNodeError, InputSpec, Node, NodeIO, OutputSpec
 from weldseam.graph._qos import LATEST, QOS, RELIABLE
 from weldseam.graph._supervisor import GraphFatalError, Supervisor
-from weldseam.graph._zenoh import open_session
+from weldseam.graph._zenoh import open_session, undeclare_all
 from weldseam.graph.message import Message, MessageError, decode, encode, loan_message
 
 __all__ = [
@@ -47,4 +47,5 @@ __all__ = [
     "node_types",
     "open_session",
     "register_node_types",
+    "undeclare_all",
 ]

@@ -13,6 +13,7 @@ from typing import Callable
 from weldseam.graph._graphfile import GraphSpec, NodeSpec
 from weldseam.graph._node import FatalNodeError, NodeIO
 from weldseam.graph._thread import NodeThread
+from weldseam.graph._zenoh import undeclare_all
 
 StatsSink = Callable[[str, dict], None]
 
@@ -222,16 +223,7 @@ class NodeGroup:
         self.publish_stats()
         for t in threads:
             t.io.close()
-        for sub in self._health_subs:
-            try:
-                sub.undeclare()
-            except Exception:
-                pass
-        for pub in self._heartbeat_pubs.values():
-            try:
-                pub.undeclare()
-            except Exception:
-                pass
+        undeclare_all([*self._health_subs, *self._heartbeat_pubs.values()])
         return not any(t.is_alive() for t in threads)
 
 

@@ -42,6 +42,7 @@ from weldseam.errors import WeldseamError
 from weldseam.graph._graphfile import GraphSpec, NodeSpec
 from weldseam.graph._node import EXIT_FATAL
 from weldseam.graph._stats import RunStats
+from weldseam.graph._zenoh import undeclare_all
 
 BACKOFF_INITIAL_S = 0.5
 BACKOFF_MAX_S = 10.0
@@ -245,12 +246,7 @@ class Supervisor:
                 self._bus.session.put(self._ctl("go", name), b"")
 
     def _close_session(self) -> None:
-        for sub in (self._stats_sub, getattr(self, "_ready_sub", None)):
-            if sub is not None:
-                try:
-                    sub.undeclare()
-                except Exception:
-                    pass
+        undeclare_all(sub for sub in (self._stats_sub, getattr(self, "_ready_sub", None)) if sub is not None)
         if self._bus is not None:
             self._bus.close()
 

@@ -158,6 +158,17 @@ def _prefault(provider, pool_bytes: int, chunk: int = 1 << 20) -> None:
         pass
 
 
+def undeclare_all(handles: Any) -> None:
+    """Undeclare every Zenoh subscriber, publisher or liveliness token of ``handles``,
+    each best effort: at shutdown the session may already be closing, and one that
+    fails must not leave the others declared."""
+    for handle in handles:
+        try:
+            handle.undeclare()
+        except Exception:
+            pass
+
+
 class ZenohBus:
     """The graph's :class:`~weldseam.graph._bus.Bus` over one Zenoh session."""
 
@@ -221,10 +232,7 @@ class _ZenohSubscription:
         self._sub = sub
 
     def close(self) -> None:
-        try:
-            self._sub.undeclare()
-        except Exception:
-            pass
+        undeclare_all([self._sub])
 
 
 class ZenohPublisher:

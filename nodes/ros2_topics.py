@@ -40,7 +40,7 @@ import threading
 import time
 from typing import Any
 
-from weldseam.graph import FatalNodeError, Message, Node, NodeIO
+from weldseam.graph import FatalNodeError, Message, Node, NodeIO, undeclare_all
 from weldseam.recording.schemas import TAP_PORTS
 
 STRING = "std_msgs/msg/String"
@@ -173,11 +173,7 @@ class Ros2Topics(Node):
         self._io.log(f"ROS 2 command {text!r} -> {self.command_key}")
 
     def stop(self) -> None:
-        for token in self._tokens + [t for _, t, _ in self._publishers.values()]:
-            try:
-                token.undeclare()
-            except Exception:
-                pass
+        undeclare_all(self._tokens + [t for _, t, _ in self._publishers.values()])
         if self.session is not None:
             self.session.close()
             self.session = None

@@ -13,6 +13,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from weldseam.graph import undeclare_all
 from weldseam.graph.message import Message, MessageError, decode
 from weldseam.recording.views import Viewer, ViewOptions
 
@@ -160,11 +161,7 @@ class ZenohFoxgloveBridge:
                         sys.stderr.write(f"warning: {topic}: not shown in Foxglove ({type(exc).__name__}: {exc})\n")
 
     def close(self) -> None:
-        for s in self._subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
+        undeclare_all(self._subs)
         self._stop.set()
         self._thread.join(timeout=5)
 

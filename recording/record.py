@@ -14,6 +14,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
+from weldseam.graph import undeclare_all
 from weldseam.recording import schemas
 from weldseam.recording.views import ViewOptions
 from weldseam.recording.writer import RecordingWriter
@@ -121,11 +122,7 @@ class Recorder:
 
     def close(self) -> None:
         """Undeclare, write what is still queued, and finish the file (summary + footer)."""
-        for s in self._subscribers:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
+        undeclare_all(self._subscribers)
         self._subscribers.clear()
         while True:
             try:

@@ -207,11 +207,9 @@ class Replayer:
                 return self.stats
 
     def close(self) -> None:
-        for p in self._publishers.values():
-            try:
-                p.undeclare()
-            except Exception:
-                pass
+        from weldseam.graph import undeclare_all  # the graph package only once a replay publishes
+
+        undeclare_all(self._publishers.values())
         self._publishers.clear()
         self.recording.close()
 
