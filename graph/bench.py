@@ -270,16 +270,20 @@ def serve(prefix: str, port: int, shm: bool) -> int:
             else:
                 phase[0] = text
 
-    def on_bare(sample) -> None:
+    def bare_sample(sample, mode: str) -> None:
+        # A bare subscriber's sample: its latency, arrival and sequence number, while ``mode`` runs.
         b = sample.payload.to_bytes()
         t = time.time_ns()
         att = sample.attachment.to_bytes()
         _, sent = _parse_attachment(att[:-8])
         with lock:
-            if phase[0] == "bare" and b:
-                lat.setdefault("bare", []).append((t - sent) / 1e6)
-                times.setdefault("bare", []).append(t)
-                seqs.setdefault("bare", []).append(int.from_bytes(att[-8:], "little"))
+            if phase[0] == mode and b:
+                lat.setdefault(mode, []).append((t - sent) / 1e6)
+                times.setdefault(mode, []).append(t)
+                seqs.setdefault(mode, []).append(int.from_bytes(att[-8:], "little"))
+
+    def on_bare(sample) -> None:
+        bare_sample(sample, "bare")
 
     def bare_loop() -> None:
         # The plain-loop equivalent of a bare subscriber: RingChannel(1) and recv() on our thread.
@@ -292,15 +296,7 @@ def serve(prefix: str, port: int, shm: bool) -> int:
                     return
             if sample is None or sample.attachment is None:
                 continue
-            b = sample.payload.to_bytes()
-            t = time.time_ns()
-            att = sample.attachment.to_bytes()
-            _, sent = _parse_attachment(att[:-8])
-            with lock:
-                if phase[0] == "bare_loop" and b:
-                    lat.setdefault("bare_loop", []).append((t - sent) / 1e6)
-                    times.setdefault("bare_loop", []).append(t)
-                    seqs.setdefault("bare_loop", []).append(int.from_bytes(att[-8:], "little"))
+            bare_sample(sample, "bare_loop")
 
     import zenoh
 
