@@ -5,9 +5,10 @@ Public API::
     from weldseam.graph import Node, NodeIO, Message
 
 A node subclasses :class:`Node`, declares ``inputs``/``outputs`` (port -> QoS,
-``"latest"`` or ``"reliable"``) and handles messages in ``on_input`` or loops in
-``run``. ``weldseam run GRAPH.toml`` starts the nodes a graph file lists, one
-process each, and supervises them; from Python::
+``"latest"`` or ``"reliable"``) and is one loop over its messages: ``run``, whose
+default body is ``on_input`` (a node with its own clock writes the loop itself).
+``weldseam run GRAPH.toml`` starts the nodes a graph file lists, one process each,
+and supervises them; from Python::
 
     summary = Supervisor(load_graph("cell.toml"), duration_s=10, quiet=True).run()
 

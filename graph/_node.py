@@ -1,11 +1,19 @@
 """The node API: a :class:`Node` is a plain loop over the messages on its inputs.
 
-The loop is :meth:`Node.run` (``for port, msg in io: ...``), as in dora-rs. Its
-default body calls :meth:`Node.on_input` once per message, so a node that only
-reacts to messages overrides ``on_input``; a node that also produces on its own
-clock (a camera, a replay, the robot's control tick) overrides ``run`` and writes
-the loop itself (``io.recv(timeout)`` between ticks). Either way there is one
-model: one thread, one loop, messages taken in arrival order.
+The loop is :meth:`Node.run`, as in dora-rs: ``for port, msg in io: ...`` takes
+the messages in arrival order until the node is asked to stop, and
+``io.recv(timeout)`` is the same loop with a tick, for a node that also acts on
+its own clock (a camera, a replay, the robot's control tick, the recorder's
+flush, the score's report). There is one model and two ways to write it:
+
+- a node that only reacts to messages overrides :meth:`Node.on_input`: the default
+  ``run`` is the plain loop with ``on_input`` as its body;
+- a node with its own clock overrides ``run`` and handles each message in that
+  loop; it has no ``on_input``, since nothing but the default loop calls it.
+
+Either way one thread runs the loop. The watchdog's :meth:`Node.on_stale` and
+:meth:`Node.on_fresh` are called from inside ``recv``, on that thread, between two
+messages, so a node's state needs no lock against them.
 
 A node declares its ports and their QoS as class attributes and gets a
 :class:`NodeIO` from the runtime::
@@ -71,7 +79,7 @@ class OutputSpec:
 
 
 class Node:
-    """Base class of graph nodes: ``run`` is the node's loop; its default body is ``on_input``."""
+    """Base class of graph nodes: ``run`` is the node's loop; the default loop's body is ``on_input``."""
 
     #: input port -> QoS ("latest" | "reliable")
     inputs: Mapping[str, str] = {}
@@ -95,13 +103,14 @@ class Node:
         """Called once before ``run``; open devices here (raise FatalNodeError if absent)."""
 
     def on_input(self, port: str, msg: Message, io: "NodeIO") -> None:
-        """Called for every message that ``run``'s default loop takes."""
+        """The default ``run``'s body, once per message; a node that overrides ``run`` does not use it."""
 
     def on_stale(self, port: str, io: "NodeIO") -> None:
-        """An input with a watchdog got no message for ``timeout_s`` (e.g. stop the motion)."""
+        """An input with a watchdog got no message for ``timeout_s`` (e.g. stop the motion); runs
+        inside ``recv``, on the loop's thread."""
 
     def on_fresh(self, port: str, io: "NodeIO") -> None:
-        """A stale input (or one never heard from) received a message again."""
+        """A stale input (or one never heard from) received a message again; runs inside ``recv``."""
 
     def run(self, io: "NodeIO") -> None:
         """Default: a plain loop over incoming messages until the node is asked to stop."""

@@ -29,7 +29,7 @@ from __future__ import annotations
 import os
 import time
 
-from weldseam.graph import FatalNodeError, Message, Node, NodeIO
+from weldseam.graph import FatalNodeError, Node, NodeIO
 from weldseam.recording.schemas import TAP_PORTS, tap_topic
 
 
@@ -101,18 +101,18 @@ class Recorder(Node):
         io.log(f"recording {', '.join(t for t, _ in self.topics.values())} to {self.path}")
 
     def run(self, io: NodeIO) -> None:
+        # Its own loop, not on_input: a quiet quarter second flushes the chunk, which
+        # bounds what a crash loses even when the inputs go quiet.
         while True:
             got = io.recv(timeout=0.25)
             if got is None:
                 if io.stopping:
                     return
-                self.writer.maybe_flush()  # bound what a crash loses even when the inputs go quiet
+                self.writer.maybe_flush()
                 continue
-            self.on_input(*got, io)
-
-    def on_input(self, port: str, msg: Message, io: NodeIO) -> None:
-        topic, meta = self.topics[port]
-        self.writer.write_graph_message(topic, msg, io.now_ns(), channel_metadata=meta)
+            port, msg = got
+            topic, meta = self.topics[port]
+            self.writer.write_graph_message(topic, msg, io.now_ns(), channel_metadata=meta)
 
     def stop(self) -> None:
         if self.writer is not None:

@@ -115,7 +115,7 @@ class TrackScore(Node):
         self._seam_rec: list[tuple[int, np.ndarray]] = []
 
     # ------------------------------------------------------------------ inputs
-    def on_input(self, port: str, msg: Message, io: NodeIO) -> None:
+    def _take(self, port: str, msg: Message, io: NodeIO) -> None:
         if port == "truth":
             self._on_truth(msg, io)
         elif port == "seam":
@@ -285,11 +285,12 @@ class TrackScore(Node):
 
     # ------------------------------------------------------------------ lifecycle
     def run(self, io: NodeIO) -> None:
+        # Its own loop, not on_input: a quiet second publishes the figures so far.
         self._io = io
         while not io.stopping:
             got = io.recv(timeout=1.0)
             if got is not None:
-                self.on_input(*got, io)
+                self._take(*got, io)
             elif io.now_ns() >= getattr(self, "_next_report_ns", 0):
                 self._next_report_ns = io.now_ns() + 1_000_000_000
                 self._publish(io)

@@ -104,6 +104,41 @@ def test_watchdog_reports_stale_then_fresh():
     assert events[:3] == [("fresh", "in"), ("stale", "in"), ("fresh", "in")]
 
 
+def test_a_node_with_its_own_loop_gets_its_messages_and_watchdog_events_on_that_loop():
+    """One model: ``run`` is the loop; ``on_stale``/``on_fresh`` run inside its ``recv``,
+    on the loop's thread, so the node's state needs no lock."""
+    events = []
+
+    class Ticker(Node):
+        inputs = {"in": "latest"}
+        watchdog = {"in": 0.1}
+
+        def run(self, io):
+            self.loop = threading.get_ident()
+            while not io.stopping:
+                got = io.recv(timeout=0.02)
+                if got is not None:
+                    events.append(("message", threading.get_ident()))
+
+        def on_stale(self, port, io):
+            events.append(("stale", threading.get_ident()))
+
+        def on_fresh(self, port, io):
+            events.append(("fresh", threading.get_ident()))
+
+    with NodeHarness(Ticker) as h:
+        h.send("in", Message("p"))
+        deadline = time.monotonic() + 5
+        while [e for e, _ in events].count("stale") < 1 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        h.send("in", Message("p"))
+        while [e for e, _ in events].count("message") < 2 and time.monotonic() < deadline:
+            time.sleep(0.02)
+    kinds = [e for e, _ in events]
+    assert kinds[:5] == ["fresh", "message", "stale", "fresh", "message"]
+    assert {thread for _, thread in events} == {h.node.loop}
+
+
 def test_iteration_ends_when_the_node_is_asked_to_stop():
     bus = LocalBus()
     io = NodeIO("n", None, bus, {"in": InputSpec("k/in", "reliable")}, {"out": OutputSpec("k/out")})
