@@ -106,6 +106,8 @@ class DetectionParams:
     border_margin: int = 2
     max_tilt_deg: float = 65.0
     seed: int = 0
+    # (Rows shaped like the seam stages' in weldseam.seam.params: other parameters, other
+    # defaults; the likeness is the dataclass format, not shared logic.)
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,12 @@ FLT_MAX = 3.4028234663852886e38
 @wp.func
 def chunk_span(t: int, chunk: int, n: int):
     """``[start, end)``: the elements that thread ``t`` of a chunked launch handles
-    (``ChunkedEngine._launch``: ``chunk = n`` on the CPU's one thread, a few on CUDA)."""
+    (``ChunkedEngine._launch``: ``chunk = n`` on the CPU's one thread, a few on CUDA).
+
+    Every chunked kernel still opens alike (decorator, a signature ending in ``n: int,
+    chunk: int``, this call, ``while i < end``) and ends with ``i += 1``: a Warp kernel
+    cannot take its per-element body as a function argument, and a ``for`` over the
+    span runs several times slower than the ``while`` on the CPU backend."""
     start = t * chunk
     return start, wp.min(n, start + chunk)
 

@@ -57,6 +57,8 @@ class PlaneHeightParams:
     table_floor: float = 0.002
     max_height: float = 0.6
     hull_slack: float = 0.01
+    # (Rows and a range check shaped like local_fit's parameters: other names, units and
+    # limits; nothing to share but the dataclass format.)
 
     def __post_init__(self) -> None:
         for name in ("seed_sigma", "grow_sigma", "min_height", "table_sigma", "table_floor", "max_height",

@@ -205,7 +205,9 @@ def _radius_query_all(targets: wp.array(dtype=wp.vec3), n_targets: int, queries:
                       best_idx: wp.array(dtype=wp.int32), n: int, chunk: int):
     # _radius_query without the grid: every target, in index order (a strict ``<``
     # keeps the lower index on ties). NaN targets fail ``d2 <= r2`` and drop out.
-    # (No max_nn cap: its result depends on the grid's visiting order.)
+    # (No max_nn cap: its result depends on the grid's visiting order.) Its opening,
+    # a query's empty accumulators, is _radius_query's: a Warp kernel cannot take the
+    # neighbour walk (grid windows or every target) as a function argument.
     i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         q = queries[i]

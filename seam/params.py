@@ -26,6 +26,12 @@ from typing import Any
 from weldseam.errors import InputError
 
 
+# The stages below read alike, row after row of ``name: type = default`` and its
+# docstring (as calib's DetectionParams and every kernel's parameters do): each row is
+# its own parameter with its own unit and default, so the likeness is the format, and
+# there is no logic to share.
+
+
 @dataclass(frozen=True)
 class TableStage:
     distance_threshold: float = 0.0

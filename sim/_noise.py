@@ -176,6 +176,10 @@ class StereoNoise:
       small isolated patches and the frayed borders of holes.
     """
 
+    # StructuredLightNoise repeats the disparity rows (baseline, disparity sigma, albedo,
+    # sub-pixel bits, fattened edges): both are disparity cameras, but with other
+    # defaults and other effects, and a shared base class would have to restate every
+    # default and tie the field order (positional construction) of both.
     name: str = "stereo"
     baseline_m: float = 0.075
     sigma_disparity_px: float = 0.08

@@ -343,6 +343,9 @@ class TrioModbusController(Controller):
         p = np.asarray(position, dtype=np.float64).reshape(3)
         if not np.all(np.isfinite(p)):
             raise ValueError(f"target position is not finite: {p}")
+        # The simulated controller's submit() makes the same two checks, position first:
+        # each refuses in its own words (": not sent" here, before any register is
+        # written), and which error a target that fails both raises is each one's own.
         why = self.workspace.too_fast(speed)
         if why:
             raise ValueError(f"{why}: not sent")
