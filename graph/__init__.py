@@ -5,9 +5,10 @@ Public API::
     from weldseam.graph import Node, NodeIO, Message
 
 A node subclasses :class:`Node`, declares ``inputs``/``outputs`` (port -> QoS,
-``"latest"`` or ``"reliable"``) and handles messages in ``on_input`` or loops in
-``run``. ``weldseam run GRAPH.toml`` starts the nodes a graph file lists, one
-process each, and supervises them; from Python::
+``"latest"`` or ``"reliable"``) and is one loop over its messages: ``run``, whose
+default body is ``on_input`` (a node with its own clock writes the loop itself).
+``weldseam run GRAPH.toml`` starts the nodes a graph file lists, one process each,
+and supervises them; from Python::
 
     summary = Supervisor(load_graph("cell.toml"), duration_s=10, quiet=True).run()
 
@@ -19,7 +20,7 @@ from weldseam.graph._graphfile import GraphSpec, NodeSpec, ZenohSettings, load_g
 from weldseam.graph._node import EXIT_FATAL, FatalNodeError, InputSpec, Node, NodeIO, OutputSpec
 from weldseam.graph._qos import LATEST, QOS, RELIABLE
 from weldseam.graph._supervisor import GraphFatalError, Supervisor
-from weldseam.graph._zenoh import open_session
+from weldseam.graph._zenoh import open_session, undeclare_all
 from weldseam.graph.message import Message, MessageError, decode, encode, loan_message
 
 __all__ = [
@@ -47,4 +48,5 @@ __all__ = [
     "node_types",
     "open_session",
     "register_node_types",
+    "undeclare_all",
 ]

@@ -13,7 +13,8 @@ from typing import Any, Callable
 import numpy as np
 
 from weldseam.kernels._arrays import BufferCache, to_host
-from weldseam.kernels._funcs import uf_root
+from weldseam.kernels._compact import inclusive_scan
+from weldseam.kernels._funcs import chunk_span, uf_root, unmasked
 from weldseam.kernels._sort import bit_width, sort_pairs
 from weldseam.kernels.device import warp
 
@@ -26,9 +27,7 @@ def _roots(parent: wp.array(dtype=wp.int32), idx: wp.array(dtype=wp.int32), size
            minidx: wp.array(dtype=wp.int32), root: wp.array(dtype=wp.int32), n: int, chunk: int):
     # Read-only finds into a separate array: a path-halving find here would race with
     # another thread's final write of a node's root (seen on an H100 as wrong labels).
-    t = wp.tid()
-    k = t * chunk
-    end = wp.min(n, k + chunk)
+    k, end = chunk_span(wp.tid(), chunk, n)
     while k < end:
         r = uf_root(parent, k)
         root[k] = r
@@ -40,15 +39,11 @@ def _roots(parent: wp.array(dtype=wp.int32), idx: wp.array(dtype=wp.int32), size
 @wp.kernel(enable_backward=False)
 def _select(parent: wp.array(dtype=wp.int32), size: wp.array(dtype=wp.int32), min_size: int, max_size: int,
             valid: wp.array(dtype=wp.uint8), use_valid: int, flag: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    k = t * chunk
-    end = wp.min(n, k + chunk)
+    k, end = chunk_span(wp.tid(), chunk, n)
     while k < end:
         f = 0
-        if parent[k] == k and size[k] >= min_size and size[k] <= max_size:
+        if parent[k] == k and size[k] >= min_size and size[k] <= max_size and unmasked(valid, use_valid, k):
             f = 1
-            if use_valid == 1 and valid[k] == wp.uint8(0):
-                f = 0
         flag[k] = f
         k += 1
 
@@ -58,9 +53,7 @@ def _compact(flag: wp.array(dtype=wp.int32), incl: wp.array(dtype=wp.int32), siz
              minidx: wp.array(dtype=wp.int32), total: int, bw: int, key: wp.array(dtype=wp.int64),
              val: wp.array(dtype=wp.int32), n: int, chunk: int):
     # Sort key: larger clusters first, then the cluster holding the lowest point index.
-    t = wp.tid()
-    k = t * chunk
-    end = wp.min(n, k + chunk)
+    k, end = chunk_span(wp.tid(), chunk, n)
     while k < end:
         if flag[k] == 1:
             c = incl[k] - 1
@@ -72,9 +65,7 @@ def _compact(flag: wp.array(dtype=wp.int32), incl: wp.array(dtype=wp.int32), siz
 @wp.kernel(enable_backward=False)
 def _ranks(val: wp.array(dtype=wp.int32), size: wp.array(dtype=wp.int32), rank_of: wp.array(dtype=wp.int32),
            sizes: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    c = t * chunk
-    end = wp.min(n, c + chunk)
+    c, end = chunk_span(wp.tid(), chunk, n)
     while c < end:
         rank_of[val[c]] = c
         sizes[c] = size[val[c]]
@@ -84,9 +75,7 @@ def _ranks(val: wp.array(dtype=wp.int32), size: wp.array(dtype=wp.int32), rank_o
 @wp.kernel(enable_backward=False)
 def _labels(root: wp.array(dtype=wp.int32), idx: wp.array(dtype=wp.int32), rank_of: wp.array(dtype=wp.int32),
             labels: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    k = t * chunk
-    end = wp.min(n, k + chunk)
+    k, end = chunk_span(wp.tid(), chunk, n)
     while k < end:
         labels[idx[k]] = rank_of[root[k]]
         k += 1
@@ -119,9 +108,7 @@ def rank_components(cache: BufferCache, launch: Callable, parent: Any, idx: Any,
         valid = c.get("cc.valid_dummy", 1, wp.uint8)
     launch(_select, n, [parent, size, int(min_size), int(min(max_size, np.iinfo(np.int32).max)), valid,
                         int(use_valid), flag])
-    incl = c.get("cc.incl", n, wp.int32)
-    wp.utils.array_scan(flag, incl, inclusive=True)
-    k = int(incl[n - 1:n].numpy()[0])
+    incl, k = inclusive_scan(c, "cc.incl", flag, n)
     if k == 0:
         return np.zeros(0, np.int32)
     bw = bit_width(n_total)

@@ -17,6 +17,19 @@ FLT_MAX = 3.4028234663852886e38
 
 
 @wp.func
+def chunk_span(t: int, chunk: int, n: int):
+    """``[start, end)``: the elements that thread ``t`` of a chunked launch handles
+    (``ChunkedEngine._launch``: ``chunk = n`` on the CPU's one thread, a few on CUDA).
+
+    Every chunked kernel still opens alike (decorator, a signature ending in ``n: int,
+    chunk: int``, this call, ``while i < end``) and ends with ``i += 1``: a Warp kernel
+    cannot take its per-element body as a function argument, and a ``for`` over the
+    span runs several times slower than the ``while`` on the CPU backend."""
+    start = t * chunk
+    return start, wp.min(n, start + chunk)
+
+
+@wp.func
 def finite1(x: float) -> bool:
     return wp.abs(x) <= 3.4028234663852886e38
 
@@ -25,6 +38,16 @@ def finite1(x: float) -> bool:
 def finite3(p: wp.vec3) -> bool:
     return (wp.abs(p[0]) <= 3.4028234663852886e38 and wp.abs(p[1]) <= 3.4028234663852886e38
             and wp.abs(p[2]) <= 3.4028234663852886e38)
+
+
+@wp.func
+def unmasked(mask: wp.array(dtype=wp.uint8), use_mask: int, i: int) -> bool:
+    """Element ``i`` passes an optional mask: none is in use, or ``mask[i]`` is set.
+    (Warp's ``and``/``or`` evaluate both sides, so an unused mask, a one-element
+    placeholder, is only read behind this ``if``.)"""
+    if use_mask == 0:
+        return True
+    return mask[i] != wp.uint8(0)
 
 
 @wp.func

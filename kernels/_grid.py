@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from weldseam.kernels._arrays import ChunkedEngine
-from weldseam.kernels._funcs import FLT_MAX, cell_coord, finite3
+from weldseam.kernels._compact import flagged_positions, inclusive_scan
+from weldseam.kernels._funcs import FLT_MAX, cell_coord, chunk_span, finite3
 from weldseam.kernels._sort import bit_width, sort_pairs
 from weldseam.kernels.device import warp
 
@@ -60,9 +61,7 @@ class GridView:
 def extent_kernel(points: wp.array(dtype=wp.vec3), lo: wp.array(dtype=wp.vec3), hi: wp.array(dtype=wp.vec3),
                   count: wp.array(dtype=wp.int32), n: int, chunk: int):
     """Bounding box and number of the finite points."""
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     a = wp.vec3(FLT_MAX, FLT_MAX, FLT_MAX)
     b = wp.vec3(-FLT_MAX, -FLT_MAX, -FLT_MAX)
     c = int(0)
@@ -120,9 +119,7 @@ def bounding_box(engine: ChunkedEngine, points: Any, n: int, gpu_chunk: int = 25
 def _cell_keys(points: wp.array(dtype=wp.vec3), inv: wp.float64, lx: wp.int64, ly: wp.int64, lz: wp.int64,
                sx: wp.int64, sy: wp.int64, key: wp.array(dtype=wp.int64), val: wp.array(dtype=wp.int32),
                n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         p = points[i]
         k = wp.int64(-1)  # NaN points: all key bits set, sorted behind every cell
@@ -137,9 +134,7 @@ def _cell_keys(points: wp.array(dtype=wp.vec3), inv: wp.float64, lx: wp.int64, l
 @wp.kernel(enable_backward=False)
 def _gather_sorted(points: wp.array(dtype=wp.vec3), val: wp.array(dtype=wp.int32), pos: wp.array(dtype=wp.vec3),
                    n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         pos[i] = points[val[i]]
         i += 1
@@ -156,9 +151,7 @@ def _columns(key: wp.array(dtype=wp.int64), sy: wp.int64, dense: int, col_start:
              col_end: wp.array(dtype=wp.int32), tkey: wp.array(dtype=wp.int64), tmask: wp.int64, n: int,
              chunk: int):
     # Every sorted position that starts a column records the column's slice.
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         col = key[i] >> sy
         if i == 0 or (key[i - 1] >> sy) != col:
@@ -243,28 +236,12 @@ def column_window(g: GridView, cx: wp.int64, cy: wp.int64, cz: wp.int64) -> wp.v
 
 @wp.kernel(enable_backward=False)
 def _cell_flags(key: wp.array(dtype=wp.int64), flag: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         f = 0
         if i == 0 or key[i] != key[i - 1]:
             f = 1
         flag[i] = f
-        i += 1
-
-
-@wp.kernel(enable_backward=False)
-def _cell_starts(flag: wp.array(dtype=wp.int32), incl: wp.array(dtype=wp.int32), total: int,
-                 cell_start: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
-    while i < end:
-        if flag[i] == 1:
-            cell_start[incl[i] - 1] = i
-        if i == n - 1:
-            cell_start[total] = n
         i += 1
 
 
@@ -274,6 +251,27 @@ def cell_of_key(g: GridView, key: wp.int64) -> wp.vec3l:
     zmask = (wp.int64(1) << g.sy) - wp.int64(1)
     ymask = (wp.int64(1) << g.by) - wp.int64(1)
     return wp.vec3l(key >> g.sx, (key >> g.sy) & ymask, key & zmask)
+
+
+@wp.func
+def cell_windows(g: GridView, cell_start: wp.array(dtype=wp.int32), c: int, first_column: int,
+                 win: wp.array(dtype=wp.int32), wb: int):
+    """``(k0, k1)``, the sorted positions of occupied cell ``c`` (``cells()``), after storing
+    into ``win[wb:]`` the ``column_window`` pairs of the columns ``j = first_column .. 8``
+    around it, ``j = 3 (dx + 1) + (dy + 1)``: from 0 all nine; from 4 the cell's own
+    column and the four with larger keys, (0, +1) and (+1, *). A walk over the cells
+    finds these windows once per cell instead of once per point."""
+    k0 = cell_start[c]
+    k1 = cell_start[c + 1]
+    cc = cell_of_key(g, g.key[k0])
+    j = first_column
+    while j < 9:
+        w = column_window(g, cc[0] + wp.int64(j / 3 - 1), cc[1] + wp.int64(j % 3 - 1), cc[2])
+        o = wb + 2 * (j - first_column)
+        win[o] = w[0]
+        win[o + 1] = w[1]
+        j += 1
+    return k0, k1
 
 
 class CellGrid(ChunkedEngine):
@@ -340,10 +338,8 @@ class CellGrid(ChunkedEngine):
             return c.get(self.prefix + ".cell_start", 1, wp.int32), 0
         flag = c.get(self.prefix + ".cflag", n, wp.int32)
         self._launch(_cell_flags, n, [self.view.key, flag])
-        incl = c.get(self.prefix + ".cincl", n, wp.int32)
-        wp.utils.array_scan(flag, incl, inclusive=True)
-        total = int(incl[n - 1:n].numpy()[0])
+        incl, total = inclusive_scan(c, self.prefix + ".cincl", flag, n)
         starts = c.get(self.prefix + ".cell_start", total + 1, wp.int32)
-        self._launch(_cell_starts, n, [flag, incl, total, starts])
+        self._launch(flagged_positions, n, [flag, incl, starts])  # and n, where the last cell ends
         self.n_cells = total
         return starts, total

@@ -30,8 +30,8 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_points, chunk_size, to_device, to_host
-from weldseam.kernels._funcs import FLT_MAX, finite3
-from weldseam.kernels._grid import CellGrid, GridView, cell_of_key, column_window, query_cell
+from weldseam.kernels._funcs import FLT_MAX, chunk_span, finite3
+from weldseam.kernels._grid import CellGrid, GridView, cell_windows, column_window, query_cell
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -102,6 +102,24 @@ def _store(o: int, q: wp.vec3, cnt: int, s: wp.vec3, bd: float, bi: int, count: 
     best_idx[o] = bi
 
 
+@wp.func
+def _visit(g: GridView, m: int, d: wp.vec3, d2: float, inside: bool, max_nn: int, nearest: int, cnt: int,
+           s: wp.vec3, bd: float, bi: int):
+    # One grid candidate (sorted position m, offset d from the query) of the two grid
+    # queries: the nearest so far (ties to the lower original index), then the capped,
+    # branch-free count and sum. Returns the updated (cnt, s, bd, bi).
+    if nearest != 0:
+        j = g.idx[m]
+        better = inside and (d2 < bd or (d2 == bd and j < bi))
+        bd = wp.where(better, d2, bd)
+        bi = wp.where(better, j, bi)
+    if max_nn != 0:
+        inside = inside and cnt < max_nn
+    cnt += wp.where(inside, 1, 0)
+    s += d * wp.where(inside, 1.0, 0.0)
+    return cnt, s, bd, bi
+
+
 @wp.kernel(enable_backward=False)
 def _radius_query(g: GridView, queries: wp.array(dtype=wp.vec3), r2: float, exclude: int, max_nn: int,
                   nearest: int, count: wp.array(dtype=wp.int32), centroid: wp.array(dtype=wp.vec3),
@@ -111,9 +129,7 @@ def _radius_query(g: GridView, queries: wp.array(dtype=wp.vec3), r2: float, excl
     # (columns by dx, dy; cells and targets ascending), so every device and every
     # run visits the same neighbours in the same order. The candidate test is
     # branch-free (selects): a mispredicted branch per candidate costs more than the test.
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         q = queries[i]
         cnt = int(0)
@@ -130,20 +146,11 @@ def _radius_query(g: GridView, queries: wp.array(dtype=wp.vec3), r2: float, excl
                         d = g.pos[k] - q
                         d2 = wp.dot(d, d)
                         inside = d2 <= r2
-                        if exclude != 0 or nearest != 0:
-                            j = g.idx[k]
-                            if exclude == 1:
-                                inside = inside and j != i
-                            if exclude == 2:
-                                inside = inside and d2 > 0.0
-                            if nearest != 0:
-                                better = inside and (d2 < bd or (d2 == bd and j < bi))
-                                bd = wp.where(better, d2, bd)
-                                bi = wp.where(better, j, bi)
-                        if max_nn != 0:
-                            inside = inside and cnt < max_nn
-                        cnt += wp.where(inside, 1, 0)
-                        s += d * wp.where(inside, 1.0, 0.0)
+                        if exclude == 1:
+                            inside = inside and g.idx[k] != i
+                        if exclude == 2:
+                            inside = inside and d2 > 0.0
+                        cnt, s, bd, bi = _visit(g, k, d, d2, inside, max_nn, nearest, cnt, s, bd, bi)
                         k += 1
         _store(i, q, cnt, s, bd, bi, count, centroid, shift, shift_norm, best_dist, best_idx)
         i += 1
@@ -160,20 +167,10 @@ def _radius_query_cells(g: GridView, cell_start: wp.array(dtype=wp.int32), r2: f
     # candidates of neighbouring queries are the same, cache-hot targets. The
     # visiting order per query equals _radius_query's, hence the same results.
     t = wp.tid()
-    c = t * chunk
-    end = wp.min(n, c + chunk)
+    c, end = chunk_span(t, chunk, n)
     wb = t * 18
     while c < end:
-        k0 = cell_start[c]
-        k1 = cell_start[c + 1]
-        cc = cell_of_key(g, g.key[k0])
-        j = int(0)
-        while j < 9:
-            # j = 3 (dx + 1) + (dy + 1): the same column order as _radius_query
-            w = column_window(g, cc[0] + wp.int64(j / 3 - 1), cc[1] + wp.int64(j % 3 - 1), cc[2])
-            win[wb + 2 * j] = w[0]
-            win[wb + 2 * j + 1] = w[1]
-            j += 1
+        k0, k1 = cell_windows(g, cell_start, c, 0, win, wb)  # all 9 columns, in _radius_query's order
         k = k0
         while k < k1:
             q = g.pos[k]
@@ -191,15 +188,7 @@ def _radius_query_cells(g: GridView, cell_start: wp.array(dtype=wp.int32), r2: f
                     inside = d2 <= r2
                     if exclude != 0:
                         inside = inside and m != k
-                    if nearest != 0:
-                        jj = g.idx[m]
-                        better = inside and (d2 < bd or (d2 == bd and jj < bi))
-                        bd = wp.where(better, d2, bd)
-                        bi = wp.where(better, jj, bi)
-                    if max_nn != 0:
-                        inside = inside and cnt < max_nn
-                    cnt += wp.where(inside, 1, 0)
-                    s += d * wp.where(inside, 1.0, 0.0)
+                    cnt, s, bd, bi = _visit(g, m, d, d2, inside, max_nn, nearest, cnt, s, bd, bi)
                     m += 1
                 j += 1
             o = g.idx[k]
@@ -216,10 +205,10 @@ def _radius_query_all(targets: wp.array(dtype=wp.vec3), n_targets: int, queries:
                       best_idx: wp.array(dtype=wp.int32), n: int, chunk: int):
     # _radius_query without the grid: every target, in index order (a strict ``<``
     # keeps the lower index on ties). NaN targets fail ``d2 <= r2`` and drop out.
-    # (No max_nn cap: its result depends on the grid's visiting order.)
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    # (No max_nn cap: its result depends on the grid's visiting order.) Its opening,
+    # a query's empty accumulators, is _radius_query's: a Warp kernel cannot take the
+    # neighbour walk (grid windows or every target) as a function argument.
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         q = queries[i]
         cnt = int(0)
@@ -251,9 +240,7 @@ def _nan_queries(queries: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int3
                  centroid: wp.array(dtype=wp.vec3), shift: wp.array(dtype=wp.vec3),
                  shift_norm: wp.array(dtype=float), best_dist: wp.array(dtype=float),
                  best_idx: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         if not finite3(queries[i]):
             _store(i, queries[i], 0, wp.vec3(0.0, 0.0, 0.0), float(FLT_MAX), -1, count, centroid, shift, shift_norm,
@@ -286,10 +273,8 @@ class _Engine(ChunkedEngine):
         }
         r2 = float(np.float32(radius) * np.float32(radius))
         outs = [out["count"], out["centroid"], out["shift"], out["shift_norm"], out["distance"], out["index"]]
-        if nq and brute:
-            chunk = chunk_size("cuda" if self.parallel else self.device, nq)
-            wp.launch(_radius_query_all, dim=(nq + chunk - 1) // chunk, device=self.device,
-                      inputs=[t_d, nt, q_d, r2, int(exclude), int(nearest), *outs, nq, chunk])
+        if brute:
+            self._launch(_radius_query_all, nq, [t_d, nt, q_d, r2, int(exclude), int(nearest), *outs])
         elif nq and targets is None:
             # Same set: query cell by cell (finite queries), then mark the NaN ones.
             starts, n_cells = self.grid.cells()
@@ -300,12 +285,9 @@ class _Engine(ChunkedEngine):
                 wp.launch(_radius_query_cells, dim=threads, device=self.device,
                           inputs=[self.grid.view, starts, r2, int(exclude != 0), int(max_nn), int(nearest), win,
                                   *outs, n_cells, chunk])
-            chunk = chunk_size("cuda" if self.parallel else self.device, nq)
-            wp.launch(_nan_queries, dim=(nq + chunk - 1) // chunk, device=self.device, inputs=[q_d, *outs, nq, chunk])
-        elif nq:
-            chunk = chunk_size("cuda" if self.parallel else self.device, nq)
-            wp.launch(_radius_query, dim=(nq + chunk - 1) // chunk, device=self.device,
-                      inputs=[self.grid.view, q_d, r2, int(exclude), int(max_nn), int(nearest), *outs, nq, chunk])
+            self._launch(_nan_queries, nq, [q_d, *outs])
+        else:
+            self._launch(_radius_query, nq, [self.grid.view, q_d, r2, int(exclude), int(max_nn), int(nearest), *outs])
         return out
 
 

@@ -34,8 +34,9 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_points, to_device, to_host
+from weldseam.kernels._compact import inclusive_scan
 from weldseam.kernels._grid import bounding_box
-from weldseam.kernels._funcs import cell_coord, finite3
+from weldseam.kernels._funcs import cell_coord, chunk_span, finite3
 from weldseam.kernels._sort import bit_width, sort_pairs
 from weldseam.kernels.device import resolve_device, warp
 
@@ -163,9 +164,7 @@ def _runs_seq(points: wp.array(dtype=wp.vec3), inv: wp.float64, lx: wp.int64, ly
 def _run_flags(points: wp.array(dtype=wp.vec3), inv: wp.float64, lx: wp.int64, ly: wp.int64, lz: wp.int64,
                sx: wp.int64, sy: wp.int64, packed: bool, pkey: wp.array(dtype=wp.int64),
                flag: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     prev = wp.int64(-1)
     if i > 0:
         prev = _point_key(points[i - 1], i - 1, inv, lx, ly, lz, sx, sy, packed)
@@ -186,9 +185,7 @@ def _runs_par(points: wp.array(dtype=wp.vec3), pkey: wp.array(dtype=wp.int64), f
               run_key: wp.array(dtype=wp.int64), run_val: wp.array(dtype=wp.int32),
               run_first: wp.array(dtype=wp.int32), run_sum: wp.array(dtype=wp.vec3d),
               run_count: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         if pkey[i] < wp.int64(0):
             point_run[i] = -1
@@ -217,9 +214,7 @@ def _runs_par(points: wp.array(dtype=wp.vec3), pkey: wp.array(dtype=wp.int64), f
 def _axis_keys(points: wp.array(dtype=wp.vec3), inv: wp.float64, lo: wp.int64, axis: int,
                run_first: wp.array(dtype=wp.int32), order: wp.array(dtype=wp.int32),
                key: wp.array(dtype=wp.int64), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         key[i] = cell_coord(points[run_first[order[i]]][axis], inv) - lo
         i += 1
@@ -267,9 +262,7 @@ def _first_point(order: wp.array(dtype=wp.int32), run_first: wp.array(dtype=wp.i
 @wp.kernel(enable_backward=False)
 def _dense_keys(vincl: wp.array(dtype=wp.int32), key: wp.array(dtype=wp.int64), n: int, chunk: int):
     # Axis-by-axis path: replace the last axis key by the voxel rank so that equal keys mean one voxel.
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         key[i] = wp.int64(vincl[i])
         i += 1
@@ -326,9 +319,7 @@ def _voxels_seq(points: wp.array(dtype=wp.vec3), inv: wp.float64, packed: bool, 
 def _voxel_flags(points: wp.array(dtype=wp.vec3), inv: wp.float64, packed: bool, key: wp.array(dtype=wp.int64),
                  order: wp.array(dtype=wp.int32), run_first: wp.array(dtype=wp.int32),
                  flag: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         f = 1
         if i > 0:
@@ -345,9 +336,7 @@ def _voxels_par(vflag: wp.array(dtype=wp.int32), vincl: wp.array(dtype=wp.int32)
                 vox_sum: wp.array(dtype=wp.vec3d), vox_count: wp.array(dtype=wp.int32),
                 vox_first: wp.array(dtype=wp.int32), vox_start: wp.array(dtype=wp.int32),
                 keep: wp.array(dtype=wp.int32), min_points: int, n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         if vflag[i] == 1:
             v = vincl[i] - 1
@@ -383,9 +372,7 @@ def _outputs_par(points: wp.array(dtype=wp.vec3), inv: wp.float64, packed: bool,
                  keep: wp.array(dtype=wp.int32), kincl: wp.array(dtype=wp.int32),
                  centroids: wp.array(dtype=wp.vec3), counts: wp.array(dtype=wp.int32),
                  keys: wp.array(dtype=wp.int64), vmap: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         o = int(-1)
         if keep[i] == 1:
@@ -402,9 +389,7 @@ def _outputs_par(points: wp.array(dtype=wp.vec3), inv: wp.float64, packed: bool,
 
 @wp.kernel(enable_backward=False)
 def _remap_runs(run_voxel: wp.array(dtype=wp.int32), vmap: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         run_voxel[i] = vmap[run_voxel[i]]
         i += 1
@@ -413,9 +398,7 @@ def _remap_runs(run_voxel: wp.array(dtype=wp.int32), vmap: wp.array(dtype=wp.int
 @wp.kernel(enable_backward=False)
 def _point_voxel(point_run: wp.array(dtype=wp.int32), run_voxel: wp.array(dtype=wp.int32),
                  out: wp.array(dtype=wp.int32), n: int, chunk: int):
-    t = wp.tid()
-    i = t * chunk
-    end = wp.min(n, i + chunk)
+    i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         r = point_run[i]
         o = int(-1)
@@ -435,11 +418,6 @@ class _Engine(ChunkedEngine):
 
     def _single(self, kernel, inputs: list) -> None:
         wp.launch(kernel, dim=1, inputs=inputs, device=self.device)
-
-    def _scan(self, name: str, flags: Any, n: int) -> tuple[Any, int]:
-        out = self.cache.get(name, n, wp.int32)
-        wp.utils.array_scan(flags, out, inclusive=True)
-        return out, int(out[n - 1:n].numpy()[0])
 
     def run(self, points: Any, leaf_size: float, min_points: int) -> VoxelResult:
         c = self.cache
@@ -476,7 +454,7 @@ class _Engine(ChunkedEngine):
             pkey = c.get("pkey", n, wp.int64)
             flag = c.get("flag", n, wp.int32)
             self._launch(_run_flags, n, [pts_d, *key_args, pkey, flag])
-            incl, n_runs = self._scan("incl", flag, n)
+            incl, n_runs = inclusive_scan(c, "incl", flag, n)
             self._launch(_runs_par, n, [pts_d, pkey, flag, incl, point_run, run_key, run_val, run_first, run_sum,
                                         run_count])
         else:
@@ -497,7 +475,7 @@ class _Engine(ChunkedEngine):
             if not self.parallel:
                 vflag = c.get("vflag", r, wp.int32)
                 self._launch(_voxel_flags, r, [pts_d, inv, packed, run_key, run_val, run_first, vflag])
-                vincl, _ = self._scan("vincl", vflag, r)
+                vincl, _ = inclusive_scan(c, "vincl", vflag, r)
                 self._launch(_dense_keys, r, [vincl, run_key])
 
         run_voxel = c.get("run_voxel", r, wp.int32)
@@ -505,7 +483,7 @@ class _Engine(ChunkedEngine):
         if self.parallel:
             vflag = c.get("vflag", r, wp.int32)
             self._launch(_voxel_flags, r, [pts_d, inv, packed, run_key, run_val, run_first, vflag])
-            vincl, m = self._scan("vincl", vflag, r)
+            vincl, m = inclusive_scan(c, "vincl", vflag, r)
             vox_sum = c.get("vox_sum", m, wp.vec3d)
             vox_count = c.get("vox_count", m, wp.int32)
             vox_first = c.get("vox_first", m, wp.int32)
@@ -513,7 +491,7 @@ class _Engine(ChunkedEngine):
             keep = c.get("keep", m, wp.int32)
             self._launch(_voxels_par, r, [vflag, vincl, run_val, run_first, run_sum, run_count, run_voxel, vox_sum,
                                           vox_count, vox_first, vox_start, keep, int(min_points)])
-            kincl, k = self._scan("kincl", keep, m)
+            kincl, k = inclusive_scan(c, "kincl", keep, m)
             centroids = c.get("centroids", max(k, 1), wp.vec3)
             counts = c.get("counts", max(k, 1), wp.int32)
             keys = c.get("keys", 3 * max(k, 1), wp.int64)
