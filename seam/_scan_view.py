@@ -582,8 +582,9 @@ def _run(frame_points: np.ndarray, intr: CameraIntrinsics, meta, organized, plan
          contact: bool = True) -> SeamResult:
     """The organized pipeline on a virtual view: ``plane`` (camera frame) is the support plane it was
     built over (no RANSAC search for it again); ``contact`` False skips the contact-line stage (its
-    result would not count)."""
-    extra = {"contact": contact} | ({} if plane is None else {"support_plane": plane})
+    result would not count); ``virtual`` says its pixels are a merged cloud's, not a sensor's (no
+    sensor specks to drop: a line scan's stripes are small pieces of the object itself)."""
+    extra = {"contact": contact, "virtual": True} | ({} if plane is None else {"support_plane": plane})
     return organized(Frame(points=frame_points, intrinsics=intr, meta=extra, **meta))
 
 

@@ -88,7 +88,7 @@ def plane_height_params(table) -> PlaneHeightParams:
 
 def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | None,
                  plane_height: PlaneHeight, plane_fit: PlaneFit, prior: np.ndarray | None = None,
-                 tracked: Support | None = None) -> Support | None:
+                 tracked: Support | None = None, min_object: int = 1) -> Support | None:
     """Fit the table plane of an organized cloud ``points (H, W, 3)``; None if there is none.
 
     ``plane_fit`` refits the plane and measures the noise; ``plane_height`` (its thresholds
@@ -97,7 +97,8 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
     over it), replaces the RANSAC search; the least-squares refits and the noise estimate
     run as on any frame. ``tracked``, the last frame's support (a camera that does not
     move), replaces the search as long as its plane still holds ``TRACK_KEEP`` of the pixels
-    it held; a moved camera or table fails that and RANSAC runs."""
+    it held; a moved camera or table fails that and RANSAC runs. Objects are components of at
+    least ``min_object`` pixels."""
     # The table dominates the IMAGE, not 3-D space (a far floor has more square metres
     # in view): RANSAC runs on a uniform pixel subsample, not on voxels.
     step = max(1, int(np.sqrt(valid.size / 20000)))
@@ -166,7 +167,7 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
         # has a hundred of them, and they would stretch the objects' rectangle over the frame.
         comps = organized_components(box.crop(points), box.crop(grow), OrganizedComponentParams(
                                      distance_threshold=0.0, depth_factor=0.02, connectivity=8,
-                                     min_size=params.cluster.min_cluster_size), device=device)
+                                     min_size=max(1, int(min_object))), device=device)
         labels = comps.labels
         seeded = np.zeros(max(len(comps.sizes), 1), dtype=bool)
         seeded[labels[box.crop(seed) & (labels >= 0)]] = True

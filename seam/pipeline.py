@@ -89,10 +89,12 @@ class _Timer:
 class SeamExtractor:
     """``SeamExtractor(params=None, device=None)(frame) -> SeamResult``.
 
-    Keeps its kernels' device buffers between frames of the same size. Two optional
+    Keeps its kernels' device buffers between frames of the same size. Three optional
     hints in ``frame.meta`` (a scan's virtual views pass them): ``support_plane``
-    (a, b, c, d in the frame's coordinates: the table is known, not searched for) and
-    ``contact`` (False: no contact line when no two parts face each other).
+    (a, b, c, d in the frame's coordinates: the table is known, not searched for),
+    ``contact`` (False: no contact line when no two parts face each other) and
+    ``virtual`` (True: the pixels are a merged cloud's, so object components smaller than
+    ``cluster.min_cluster_size`` are not dropped as sensor specks).
 
     ``track_table=True`` is for a stream from a camera that does not move (the cell's):
     the last frame's table plane, refitted, stands in for the RANSAC search while it
@@ -146,7 +148,8 @@ class SeamExtractor:
 
         # Branch 1: the table and what stands on it.
         support = find_support(points, valid, p, self.device, self._plane_height, self._plane_fit,
-                               prior=frame.meta.get("support_plane"), tracked=self._table)
+                               prior=frame.meta.get("support_plane"), tracked=self._table,
+                               min_object=1 if frame.meta.get("virtual") else p.cluster.min_cluster_size)
         if self.track_table:
             self._table = support
         timer.lap("support_plane")
