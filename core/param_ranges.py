@@ -63,6 +63,9 @@ SEAM_RANGES: dict[str, tuple[float, float, bool]] = {
     "path.max_bridge": (0.001, 0.5, False),
     "path.outlier_distance": (0.0005, 0.1, False),
     "confidence.min_confidence": (0.0, 1.0, False),
+    "confidence.path_tolerance": (0.0002, 0.05, False),
+    "confidence.min_share": (0.01, 0.5, False),
+    "confidence.min_contrast": (0.01, 0.5, False),
 }
 
 

@@ -23,7 +23,31 @@ a box) mostly lacks. With ``P`` the weld path (K, 3), ``t_k`` its unit tangents,
 - ``density``: rim points per pixel of path length (``(|A| + |B|) f / L``);
 - ``share``: the two halves' pixels over those of the largest object on the table
   (``min(1, (|A| + |B|) / max |O|)``): the camera is set up to see the workpiece,
-  and the largest thing in view is it, not two specks of noise or offcuts beside it.
+  and the largest thing in view is it, not two specks of noise or offcuts beside it,
+  nor two islands of valid depth on a piece of clutter (a textureless or dark box or
+  ball that the stereo matcher or the ToF sensor sees only in patches). No evidence at
+  ``confidence.min_share`` (a quarter), full at twice that;
+- ``contrast``: the fraction of pairs whose midpoint sees past the surface (``open``'s
+  test) minus the fraction of *control* pixels that do not lie on their own half, a
+  control being the pixel as far beyond each rim, away from the gap, as the midpoint
+  is in front of it. A gap is seen past more often than the surface beside it; where
+  the surface itself is riddled with dropouts (dark material, ToF low returns,
+  texture failures) an invalid midpoint is chance, and the "gap" may be nothing but a
+  row of holes between two patches of one surface. No evidence at
+  ``confidence.min_contrast``, full at twice that;
+- ``expected_error``: the path error to expect, over ``confidence.path_tolerance``
+  (the weld's tolerance): ``sqrt(sigma^2 + f^2) / paired``, with ``sigma = k z^2``
+  the frame's own depth noise at the seam's median depth ``z`` (``k`` measured on the
+  support plane's residual, ``support.noise_k``, not a sensor model), ``f`` the pixel
+  footprint (the rims' position across the gap) and ``paired`` the fraction of path
+  samples with a centre of a *pair* within ``r``. One rim point is known to about
+  ``sqrt(sigma^2 + f^2)``; where both rims are seen their midpoint fixes the centre,
+  where one is the centre is that rim offset by a borrowed half gap, and whatever the
+  sensor did to that rim (a median filter or speckle filter eating into or bleeding over
+  the gap, the disparity step) goes into the path uncancelled. The bound grows as the
+  path rests on fewer pairs. No evidence at the tolerance, full at half of it: a path
+  the sensor cannot place within the tolerance at this range is refused, however
+  consistent it looks.
 
 Each term maps to a score in [0, 1] by a linear ramp between a value that is no
 evidence at all and one that is full evidence (``_ramp``). The confidence is
@@ -31,12 +55,13 @@ evidence at all and one that is full evidence (``_ramp``). The confidence is
 gap seen from both rims is the one necessary sign of a joint, so it carries half
 the weight; among the rest one failed test pulls the confidence down hard (a zero
 score makes it zero), while no single borderline one decides. The ramps' ends are properties of joints, in pixels and
-ratios (not millimetres of one camera), listed in ``RAMPS``.
+ratios (not millimetres of one camera), listed in ``RAMPS``, or parameters (``confidence.min_share``,
+``confidence.min_contrast``, ``confidence.path_tolerance``: :func:`_param_ramps`).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -50,8 +75,18 @@ RAMPS: dict[str, tuple[float, float]] = {
     "open": (0.1, 0.4),
     "inliers": (0.4, 0.8),
     "density": (0.25, 1.0),
-    "share": (0.1, 0.3),
 }
+# Terms whose ramp ends are parameters (``confidence.*``): see :func:`_param_ramps`.
+
+
+def _param_ramps(params) -> dict[str, tuple[float, float]]:
+    """Ramps of the terms set by ``confidence.*`` parameters (``params`` None: the defaults)."""
+    from weldseam.seam.params import ConfidenceStage
+
+    c = params.confidence if params is not None else ConfidenceStage()
+    return {"share": (c.min_share, 2.0 * c.min_share),
+            "contrast": (c.min_contrast, 2.0 * c.min_contrast),
+            "expected_error": (1.0, 0.5)}  # in units of the tolerance: none at it, full at half
 
 
 @dataclass(frozen=True)
@@ -63,9 +98,16 @@ class Evidence:
     inliers: float
     density: float
     share: float
+    contrast: float = 1.0
+    expected_error: float = 0.0
+    params: object = field(default=None, repr=False, compare=False)
+
+    def values(self) -> dict[str, float]:
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "params"}
 
     def scores(self) -> dict[str, float]:
-        return {k: _ramp(v, *RAMPS[k]) for k, v in asdict(self).items()}
+        ramps = RAMPS | _param_ramps(self.params)
+        return {k: _ramp(v, *ramps[k]) for k, v in self.values().items()}
 
     def confidence(self) -> float:
         scores = self.scores()
@@ -76,7 +118,7 @@ class Evidence:
         return float(np.sqrt(key * np.exp(np.mean(np.log(rest)))))
 
     def to_dict(self) -> dict[str, float]:
-        return {k: round(float(v), 4) for k, v in asdict(self).items()}
+        return {k: round(float(v), 4) for k, v in self.values().items()}
 
 
 def _ramp(value: float, none: float, full: float) -> float:
@@ -109,15 +151,33 @@ def _open_pairs(points: np.ndarray, valid: np.ndarray, pix_a: np.ndarray, pix_b:
     return apart & seen_past
 
 
+def _off_surface(side: np.ndarray, pix_a: np.ndarray, pix_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Control pixels of the pairs (flat pixels ``pix_a`` on half 1, ``pix_b`` on half 2 of the
+    label image ``side (H, W)``: 1 half A, 2 half B, 0 neither): the pixel as far beyond each
+    rim, away from the other, as the pair's midpoint is in front of it. Whether each lies off
+    its own half (n,) bool, for A's control and for B's."""
+    h, w = side.shape
+    ya, xa = np.divmod(pix_a, w)
+    yb, xb = np.divmod(pix_b, w)
+    out = []
+    for y0, x0, y1, x1, label in ((ya, xa, yb, xb, 1), (yb, xb, ya, xa, 2)):
+        yc = np.clip(np.rint(y0 + 0.5 * (y0 - y1)).astype(np.int64), 0, h - 1)
+        xc = np.clip(np.rint(x0 + 0.5 * (x0 - x1)).astype(np.int64), 0, w - 1)
+        out.append(side[yc, xc] != label)
+    return out[0], out[1]
+
+
 def interface_evidence(path: np.ndarray, centres: np.ndarray, pairs, ca, cb, local_gap: np.ndarray,
                        seam_count: int, footprint: float, params, device: str | None,
-                       points: np.ndarray, valid: np.ndarray, noise_k: float, share: float) -> Evidence:
+                       points: np.ndarray, valid: np.ndarray, noise_k: float, share: float,
+                       side: np.ndarray | None = None) -> Evidence:
     """Evidence terms of a two-part seam (see the module docstring).
 
     ``path (K, 3)``, ``centres (n, 3)``, ``pairs`` (:class:`_interface.Pairs`), ``ca``, ``cb``
     (:class:`_interface.RimCandidates`), ``local_gap (K,)``, ``seam_count`` reported rim points,
     ``points (H, W, 3)`` and ``valid (H, W)`` the organized cloud the pixels index, ``noise_k``
-    the depth noise model (``sigma = k z^2``), ``share`` the halves' share of the largest object.
+    the depth noise model (``sigma = k z^2``), ``share`` the halves' share of the largest object,
+    ``side (H, W)`` the halves' pixels (1 half A, 2 half B, 0 neither; None: no contrast term).
     """
     reach = max(0.003, 1.5 * footprint)
     length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
@@ -128,6 +188,19 @@ def interface_evidence(path: np.ndarray, centres: np.ndarray, pairs, ca, cb, loc
     if is_open.any():
         d, _ = nearest_neighbor(path, pairs.centres[is_open], reach, device=device)
         open_ = float(np.isfinite(d).mean())
+    contrast = 1.0
+    if side is not None:
+        contrast = -1.0
+        if len(pairs.a):
+            off_a, off_b = _off_surface(side, ca.pixels[pairs.a], cb.pixels[pairs.b])
+            contrast = float(is_open.mean() - 0.5 * (off_a.mean() + off_b.mean()))
+    paired = 0.0
+    if len(pairs.centres):
+        d, _ = nearest_neighbor(path, pairs.centres, reach, device=device)
+        paired = float(np.isfinite(d).mean())
+    sigma = noise_k * float(np.median(path[:, 2])) ** 2
+    tolerance = params.confidence.path_tolerance
+    expected = float(np.hypot(sigma, footprint)) / max(paired, 1e-3) / tolerance
     tangents = _tangents(path)
     gap_spread, crossing = np.inf, 1.0
     if len(pairs.centres) >= 3:
@@ -145,7 +218,7 @@ def interface_evidence(path: np.ndarray, centres: np.ndarray, pairs, ca, cb, loc
     density = seam_count * footprint / max(length, 1e-9)
     return Evidence(supported=supported, gap_spread=gap_spread, crossing=crossing,
                     open=open_, inliers=inliers, density=density,
-                    share=float(min(1.0, share)))
+                    share=float(min(1.0, share)), contrast=contrast, expected_error=expected, params=params)
 
 
 # Contact lines (one object, no gap): term -> (no evidence, full evidence).

@@ -176,6 +176,19 @@ class ConfidenceStage:
     both rims with the gap open between them, gap consistency, residuals, rim density) is below
     this is reported as ``no_seam`` with the reason: a robot must not weld where the pipeline
     is unsure, and a missed seam costs a retake, a wrong one a workpiece. 0 reports every seam."""
+    path_tolerance: float = 0.005
+    """The largest path error (m) the weld tolerates: a two-part seam whose expected path error
+    (the frame's depth noise at the seam's range and the pixel footprint, over the fraction of
+    the path that rests on both rims; ``seam/_confidence.py``, ``expected_error``) reaches this
+    has no evidence of being placed right, and half of it is full evidence."""
+    min_share: float = 0.25
+    """The two halves hold at least this fraction of the largest object's pixels (no evidence
+    below; full evidence at twice this): the workpiece is the main thing in view, and two
+    patches of valid depth on a piece of clutter are not its halves."""
+    min_contrast: float = 0.1
+    """The pairs' midpoints see past the surface more often than the pixels beside their rims
+    fall off the rims' own halves by at least this (no evidence; full at twice this): on a
+    surface riddled with dropouts an invalid midpoint is chance, not a gap."""
 
 
 @dataclass(frozen=True)

@@ -239,9 +239,12 @@ class SeamExtractor:
         torch = torch_directions(path, ca, cb, radius=max(3 * band, 0.006), device=self.device)
         timer.lap("torch")
         largest = max((len(o) for o in work.objects or []), default=1)
+        side_of = np.zeros(valid.size, dtype=np.int8)
+        side_of[a.pixels], side_of[b.pixels] = 1, 2
         evidence = interface_evidence(path, centres, pairs, ca, cb, local_gap, len(seam_points), footprint, p,
                                       self.device, points, valid, noise_k,
-                                      share=(len(a.pixels) + len(b.pixels)) / max(largest, 1))
+                                      share=(len(a.pixels) + len(b.pixels)) / max(largest, 1),
+                                      side=side_of.reshape(valid.shape))
         confidence = evidence.confidence()
         dbg["evidence"] = evidence.to_dict()
         timer.lap("confidence")
