@@ -241,8 +241,15 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     - **crease** (T or corner fillet): ``side_angle``, the angle (deg) between the mean normals
       of the surfaces either side of the line (a T or corner fillet bends by 45-90 degrees; a
       line drawn across one smooth surface by a few at most), times ``residual_px``, the RMS
-      distance (px) of the marks to the line, and ``behind`` (the line lies behind its
-      flanks: a concave crease, not a convex edge; see the step);
+      distance (px) of the marks to the line, ``behind`` (the line lies behind its
+      flanks: a concave crease, not a convex edge; see the step) and ``corner``: the planes
+      fitted to the surfaces 2-8 px either side meet, and where they meet is the line
+      (``corner_px``, the path's median distance in pixels from the planes' corner line:
+      full evidence within half of ``groove.max_corner_px``, none beyond it, none when the two
+      planes are within 30 degrees of parallel). Mean normals that bend while the side planes
+      do not meet at the line are no crease: on a wide gap that the sensor filled (a median
+      filter bridging an occluding rim and the cut face behind it) the normals turn across the
+      fill, but the surfaces either side are offset, not joined;
     - **step** (lap): parallel sides (``side_angle`` at most 10-20 degrees) a step apart
       (``step_m``, side B's median distance to side A's plane: ``groove.min_step`` to twice that
       is the ramp, above ``groove.max_step`` no lap), the line lying behind its flanks
@@ -270,7 +277,12 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     step_far = float(terms.get("step_far_m", 0.0))
     flush = _ramp(max(step, step_far), 0.35 * g.min_step, 0.15 * g.min_step)
     scores["behind"] = behind
-    keys = {"fillet": scores["side_angle"] * behind * scores["residual_px"],
+    # The corner test needs the side planes (only measured with the groove marks and the camera):
+    # where they were not fitted it is no evidence either way.
+    corner = 1.0 if "corner_px" not in terms else _ramp(float(terms["corner_px"]), g.max_corner_px,
+                                                        0.5 * g.max_corner_px)
+    scores["corner"] = corner
+    keys = {"fillet": scores["side_angle"] * behind * corner * scores["residual_px"],
             "lap": flat * lap_step * behind * scores["residual_px"],
             "butt": flat * flush * behind * scores["residual_px"]}
     joint = max(keys, key=keys.get)

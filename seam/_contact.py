@@ -227,6 +227,21 @@ def _snap(path: np.ndarray, planes, kind: str, footprint: float) -> np.ndarray:
     return q if np.median(moved) <= 2.0 * footprint else path
 
 
+def corner_offset(path: np.ndarray, planes) -> float:
+    """Median distance (m) of the path from the line where the two side planes meet (inf when
+    the planes are within 30 degrees of parallel: no corner line)."""
+    (ca, na), (cb, nb) = planes
+    u = np.cross(na, nb)
+    if np.linalg.norm(u) < 0.5:
+        return float("inf")
+    u /= np.linalg.norm(u)
+    m = path.mean(0)
+    x0 = np.linalg.solve(np.stack([na, nb, u]), np.array([na @ ca, nb @ cb, u @ m]))
+    r = path - x0
+    r -= (r @ u)[:, None] * u
+    return float(np.median(np.linalg.norm(r, axis=1)))
+
+
 @dataclass
 class ContactLine:
     path: np.ndarray        # (K, 3) principal curve through the marks
@@ -322,6 +337,7 @@ def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarra
                 path = trim_ends(groove, path, _path_pixels(path, camera, fp, params.path.spacing, every=True),
                                  window)
                 if planes is not None and angle >= CREASE_DEG:
+                    terms["corner_px"] = corner_offset(path, planes) / (z / focal)
                     path = _snap(path, planes, "crease", z / focal)
                 elif planes is not None and angle < FLAT_SIDES_DEG and step >= params.groove.min_step:
                     foot = _lap_foot(path, obj_points, planes, z / focal,
