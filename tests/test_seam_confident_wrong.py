@@ -1,0 +1,92 @@
+"""Never a confident wrong seam: scenes of the ``wide`` profile that once gave a seam somewhere
+else with confidence now say ``no_seam`` (issue 13), and the confidence falls with the depth
+error the frame itself says to expect.
+
+The scenes are development seeds (810000-), not the held-out 730000- set the README reports."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from weldseam.seam import SeamExtractor, SeamParams, score_seam
+from weldseam.seam import pipeline as seam_pipeline
+from weldseam.seam._contact import corner_offset
+
+
+def _run(family: str, seed: int, camera: str, params: SeamParams | None = None):
+    from weldseam.sim import render_scene
+
+    scene = render_scene(family, seed=seed, camera=camera, profile="wide")
+    result = SeamExtractor(params)(scene.frame)
+    focal = 0.5 * (scene.frame.intrinsics.fx + scene.frame.intrinsics.fy)
+    rms = score_seam(result.seam_points, result.path, scene.truth, focal).path_rms_mm if result.ok else None
+    return scene, result, rms
+
+
+def test_a_row_of_dropouts_on_dark_clutter_is_no_seam():
+    # Main's pipeline welded a sphere of clutter here: two patches of valid ToF depth split by
+    # a row of invalid pixels on one dark ball, 415 mm from the plates' joint (confidence 0.43).
+    # The pixels beside the "rims" fall off the patches as often as the midpoints see past them.
+    _, result, rms = _run("tight_plates", 810000, "kinect_v2")
+    assert not (result.ok and rms > 5.0), f"confident wrong seam, path RMS {rms:.0f} mm"
+    assert result.status == "no_seam" and "contrast" in result.reason, result.reason
+    assert result.debug["evidence"]["contrast"] < SeamParams().confidence.min_contrast
+
+
+def test_a_bridged_wide_gap_is_no_fillet():
+    # The OAK-D's median filter bridges the inclined cut's gap between the near half's rim and
+    # the far half's cut face: the normals bend by 88 degrees across the fill, and main's pipeline
+    # reported a fillet 16.5 mm off the seam with confidence 1.0. The side planes do not meet there.
+    _, result, rms = _run("paper_inclined", 810000, "oak_d")
+    assert not (result.ok and rms > 5.0), f"confident wrong seam, path RMS {rms:.1f} mm"
+    if not result.ok:
+        assert result.reason
+
+
+def test_the_confidence_falls_with_the_frames_depth_noise_and_the_tolerance(monkeypatch):
+    from weldseam.sim import render_scene
+
+    frame = render_scene("plates_straight", seed=0).frame
+    lenient = replace(SeamParams(), confidence=replace(SeamParams().confidence, min_confidence=0.0))
+    found = SeamExtractor(lenient)(frame)
+    assert found.ok, found.reason
+    base_error = found.debug["evidence"]["expected_error"]
+    assert 0.0 < base_error < 1.0  # the Kinect v2 can place this path within the 5 mm tolerance
+
+    # The frame's own noise estimate (the support plane's residual) scales the expected error.
+    real_find_support = seam_pipeline.find_support
+
+    def noisier(factor):
+        def find_support(*args, **kw):
+            s = real_find_support(*args, **kw)
+            return replace(s, noise_k=s.noise_k * factor) if s is not None else s
+        return find_support
+
+    errors, confidences = [], []
+    for factor in (1.0, 3.0, 6.0):
+        monkeypatch.setattr(seam_pipeline, "find_support", noisier(factor))
+        r = SeamExtractor(lenient)(frame)
+        errors.append(r.debug["evidence"]["expected_error"])
+        confidences.append(r.confidence)
+    monkeypatch.setattr(seam_pipeline, "find_support", real_find_support)
+    assert errors[0] < errors[1] < errors[2]
+    assert confidences[2] < confidences[0]
+
+    # A weld tolerance tighter than the path error to expect refuses the seam, and says why.
+    tolerance = 0.9 * base_error * SeamParams().confidence.path_tolerance
+    strict = replace(SeamParams(), confidence=replace(SeamParams().confidence, path_tolerance=tolerance))
+    refused = SeamExtractor(strict)(frame)
+    assert refused.status == "no_seam" and "expected_error" in refused.reason, refused.reason
+
+
+def test_corner_offset_is_the_distance_from_where_the_side_planes_meet():
+    # Planes z = 0 (normal +z) and x = 0 (normal +x) meet along the y axis.
+    planes = ((np.zeros(3), np.array([0.0, 0.0, 1.0])), (np.zeros(3), np.array([1.0, 0.0, 0.0])))
+    on = np.stack([np.zeros(20), np.linspace(-0.05, 0.05, 20), np.zeros(20)], axis=1)
+    assert corner_offset(on, planes) == pytest.approx(0.0, abs=1e-12)
+    assert corner_offset(on + [0.003, 0.0, 0.004], planes) == pytest.approx(0.005)
+    parallel = (planes[0], (np.array([0.0, 0.0, 0.01]), np.array([0.0, 0.0, 1.0])))
+    assert corner_offset(on, parallel) == float("inf")
