@@ -36,25 +36,27 @@ a box) mostly lacks. With ``P`` the weld path (K, 3), ``t_k`` its unit tangents,
   row of holes between two patches of one surface. No evidence at
   ``confidence.min_contrast``, full at twice that;
 - ``expected_error``: the path error to expect, over ``confidence.path_tolerance``
-  (the weld's tolerance): ``sqrt(sigma^2 + f^2) / paired``, with ``sigma = k z^2``
+  (the weld's tolerance): ``sqrt(sigma^2 + f^2 / 3) / paired``, with ``sigma = k z^2``
   the frame's own depth noise at the seam's median depth ``z`` (``k`` measured on the
-  support plane's residual, ``support.noise_k``, not a sensor model), ``f`` the pixel
-  footprint (the rims' position across the gap) and ``paired`` the fraction of path
-  samples with a centre of a *pair* within ``r``. One rim point is known to about
-  ``sqrt(sigma^2 + f^2)``; where both rims are seen their midpoint fixes the centre,
-  where one is the centre is that rim offset by a borrowed half gap, and whatever the
-  sensor did to that rim (a median filter or speckle filter eating into or bleeding over
-  the gap, the disparity step) goes into the path uncancelled. The bound grows as the
-  path rests on fewer pairs. No evidence at the tolerance, full at half of it: a path
-  the sensor cannot place within the tolerance at this range is refused, however
-  consistent it looks.
+  support plane's residual, ``support.noise_k``, not a sensor model), ``f / sqrt(3)``
+  the RMS error of a rim placed at its pixel (the edge lies anywhere within the
+  footprint ``f`` beyond it), and ``paired`` the fraction of path samples with a centre
+  of a *pair* within ``r``. One rim point is known to about ``sqrt(sigma^2 + f^2 / 3)``;
+  where both rims are seen their midpoint fixes the centre, where one is the centre is
+  that rim offset by a borrowed half gap, and whatever the sensor did to the rims (a
+  median or speckle filter eating into or bleeding over the gap, the disparity step)
+  is checked by no opposite rim. The bound grows as the path rests on fewer pairs. No
+  evidence at the tolerance, full at half of it.
 
 Each term maps to a score in [0, 1] by a linear ramp between a value that is no
 evidence at all and one that is full evidence (``_ramp``). The confidence is
-``sqrt(s_open * G)``, with ``G`` the geometric mean of the other scores: an open
-gap seen from both rims is the one necessary sign of a joint, so it carries half
-the weight; among the rest one failed test pulls the confidence down hard (a zero
-score makes it zero), while no single borderline one decides. The ramps' ends are properties of joints, in pixels and
+``sqrt(s_open * G) * s_expected_error``, with ``G`` the geometric mean of the other
+scores: an open gap seen from both rims is the one necessary sign of a joint, so it
+carries half the weight; among the rest one failed test pulls the confidence down
+hard (a zero score makes it zero), while no single borderline one decides. The
+expected error multiplies the whole: a path the sensor cannot place within the
+weld's tolerance at this range is not to be welded however clearly the joint is
+seen, and one it places only just within it is worth less. The ramps' ends are properties of joints, in pixels and
 ratios (not millimetres of one camera), listed in ``RAMPS``, or parameters (``confidence.min_share``,
 ``confidence.min_contrast``, ``confidence.path_tolerance``: :func:`_param_ramps`).
 """
@@ -112,10 +114,11 @@ class Evidence:
     def confidence(self) -> float:
         scores = self.scores()
         key = scores.pop("open")
+        precise = scores.pop("expected_error")
         rest = np.array(list(scores.values()))
-        if key <= 0 or np.any(rest <= 0):
+        if key <= 0 or precise <= 0 or np.any(rest <= 0):
             return 0.0
-        return float(np.sqrt(key * np.exp(np.mean(np.log(rest)))))
+        return float(np.sqrt(key * np.exp(np.mean(np.log(rest)))) * precise)
 
     def to_dict(self) -> dict[str, float]:
         return {k: round(float(v), 4) for k, v in self.values().items()}
@@ -200,7 +203,7 @@ def interface_evidence(path: np.ndarray, centres: np.ndarray, pairs, ca, cb, loc
         paired = float(np.isfinite(d).mean())
     sigma = noise_k * float(np.median(path[:, 2])) ** 2
     tolerance = params.confidence.path_tolerance
-    expected = float(np.hypot(sigma, footprint)) / max(paired, 1e-3) / tolerance
+    expected = float(np.hypot(sigma, footprint / np.sqrt(3.0))) / max(paired, 1e-3) / tolerance
     tangents = _tangents(path)
     gap_spread, crossing = np.inf, 1.0
     if len(pairs.centres) >= 3:

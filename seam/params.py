@@ -184,7 +184,8 @@ class ConfidenceStage:
     """The largest path error (m) the weld tolerates: a two-part seam whose expected path error
     (the frame's depth noise at the seam's range and the pixel footprint, over the fraction of
     the path that rests on both rims; ``seam/_confidence.py``, ``expected_error``) reaches this
-    has no evidence of being placed right, and half of it is full evidence."""
+    has no confidence; below half of it the term costs nothing, and in between it scales the
+    confidence down."""
     min_share: float = 0.25
     """The two halves hold at least this fraction of the largest object's pixels (no evidence
     below; full evidence at twice this): the workpiece is the main thing in view, and two
