@@ -277,8 +277,11 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     flat = _ramp(angle, *FLAT_RAMP)
     behind = _ramp(float(terms.get("groove_sigma", np.nan)), g.min_groove_sigma, 2.0 * g.min_groove_sigma)
     lap_step = _ramp(step, g.min_step, 2.0 * g.min_step) * float(step <= g.max_step)
-    step_far = float(terms.get("step_far_m", 0.0))
-    flush = _ramp(max(step, step_far), 0.35 * g.min_step, 0.15 * g.min_step)
+    # The far band (8-16 px) confirms flush sides where it is seen; unseen, the near band decides.
+    # A near band not seen (NaN) is no evidence of flush sides.
+    step_far = float(terms.get("step_far_m", np.nan))
+    far = step if not np.isfinite(step_far) else max(step, step_far)
+    flush = _ramp(far, 0.35 * g.min_step, 0.15 * g.min_step)
     scores["behind"] = behind
     # The corner test needs the side planes (only measured with the groove marks and the camera):
     # where they were not fitted it is no evidence either way.

@@ -84,13 +84,16 @@ def _two_surfaces(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footpr
 
     Sides are the object's points ``band`` (2-8) px from the line (the crease itself left out), split by
     the sign of ``(p - P_k) . (t_k x n_p)``. A crease between two parts bends (fillet, T) or
-    steps (lap); a line drawn across one smooth surface does neither."""
+    steps (lap); a line drawn across one smooth surface does neither. NaN, NaN when either
+    side has too few points to tell."""
     split = _split_sides(obj, normals, path, footprint, device, band)
+    # Too few points either side: nothing is known of the surfaces (NaN), which is no evidence
+    # of flat, flush sides (a line along the object's own rim has a surface on one side only).
     if split is None:
-        return 0.0, 0.0
+        return float("nan"), float("nan")
     p, n, side = split
     if side.sum() < 10 or (~side).sum() < 10:
-        return 0.0, 0.0
+        return float("nan"), float("nan")
     na, nb = n[side].mean(0), n[~side].mean(0)
     cos = float(na @ nb / max(np.linalg.norm(na) * np.linalg.norm(nb), 1e-12))
     c, nrm = _robust_plane(p[side])
