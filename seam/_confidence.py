@@ -247,12 +247,13 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
       distance (px) of the marks to the line, ``behind`` (the line lies behind its
       flanks: a concave crease, not a convex edge; see the step) and ``corner``: the planes
       fitted to the surfaces 2-8 px either side meet, and where they meet is the line
-      (``corner_px``, the path's median distance in pixels from the planes' corner line:
-      full evidence within half of ``groove.max_corner_px``, none beyond it, none when the two
-      planes are within 30 degrees of parallel). Mean normals that bend while the side planes
-      do not meet at the line are no crease: on a wide gap that the sensor filled (a median
-      filter bridging an occluding rim and the cut face behind it) the normals turn across the
-      fill, but the surfaces either side are offset, not joined;
+      (``corner_px``, the path's median distance in pixels from the planes' corner line, or,
+      where the planes are within 30 degrees of parallel (a crease the sensor rounded), the
+      step between them: full evidence within half of ``groove.max_corner_px``, none beyond
+      it). Mean normals that bend while the side planes do not meet at the line are no
+      crease: on a wide gap that the sensor filled (a median filter bridging an occluding rim
+      and the cut face behind it) the normals turn across the fill, but the surfaces either
+      side are offset by the gap, not joined;
     - **step** (lap): parallel sides (``side_angle`` at most 10-20 degrees) a step apart
       (``step_m``, side B's median distance to side A's plane: ``groove.min_step`` to twice that
       is the ramp, above ``groove.max_step`` no lap), the line lying behind its flanks

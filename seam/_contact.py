@@ -340,7 +340,10 @@ def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarra
                 path = trim_ends(groove, path, _path_pixels(path, camera, fp, params.path.spacing, every=True),
                                  window)
                 if planes is not None and angle >= CREASE_DEG:
-                    terms["corner_px"] = corner_offset(path, planes) / (z / focal)
+                    # Where the fitted planes are nearly parallel (a crease the sensor rounded), they
+                    # meet at the line only if no step separates them.
+                    off = corner_offset(path, planes)
+                    terms["corner_px"] = (off if np.isfinite(off) else step) / (z / focal)
                     path = _snap(path, planes, "crease", z / focal)
                 elif planes is not None and angle < FLAT_SIDES_DEG and step >= params.groove.min_step:
                     foot = _lap_foot(path, obj_points, planes, z / focal,

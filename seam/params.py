@@ -169,8 +169,9 @@ class GrooveStage:
     """Steps higher than this (m) are not a lap of plates (a box on a box)."""
     max_corner_px: float = 6.0
     """A crease (T or corner fillet) lies where the planes of the surfaces either side meet: a
-    contact line farther than this (px, median) from their corner line, or with side planes
-    within 30 degrees of parallel, has no crease evidence; within half of it, full evidence."""
+    contact line farther than this (px, median) from their corner line (or, for side planes
+    within 30 degrees of parallel, with a step this high between them) has no crease evidence;
+    within half of it, full evidence."""
 
 
 @dataclass(frozen=True)
