@@ -265,7 +265,10 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
       ``groove.min_groove_sigma`` (none) to twice that (full), and ``residual_px``.
 
     With ``K`` the best key and ``G`` the geometric mean of the scores of ``marked``,
-    ``marks_per_pixel`` and ``balance``, the confidence is ``sqrt(K G)``. Every threshold is a
+    ``marks_per_pixel`` and ``balance``, the confidence is ``sqrt(K G)``, times the score of
+    ``expected_error`` as for a two-part seam (``sqrt(sigma^2 + f^2 / 3)`` at the line's depth
+    over ``confidence.path_tolerance``: none at the tolerance, full at half; one line has no
+    second rim to average with, so this is the least error it can have). Every threshold is a
     geometric property in physical units or in the frame's own noise sigmas, not a value of
     one simulated sensor.
     """
@@ -296,6 +299,9 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     key = keys[joint]
     scores["key"] = key
     rest = np.array([scores[k] for k in ("marked", "marks_per_pixel", "balance")])
-    if key <= 0 or np.any(rest <= 0):
+    # Not measured (a caller without a noise model): no cost.
+    precise = _ramp(float(terms.get("expected_error", 0.0)), 1.0, 0.5)
+    scores["expected_error"] = precise
+    if key <= 0 or precise <= 0 or np.any(rest <= 0):
         return 0.0, scores, ""
-    return float(np.sqrt(key * np.exp(np.mean(np.log(rest))))), scores, joint
+    return float(np.sqrt(key * np.exp(np.mean(np.log(rest)))) * precise), scores, joint

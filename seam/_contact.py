@@ -331,7 +331,11 @@ def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarra
                      "marked": marked,
                      "marks_per_pixel": len(marks) * (z / focal) / extent, "balance": balance,
                      "crease_fraction": crease_fraction, "near_fraction": float(near.mean()),
-                     "residual_px": residual_px, "length_px": length / (z / focal)}
+                     "residual_px": residual_px, "length_px": length / (z / focal),
+                     # A line is placed to its pixel (RMS f / sqrt(3)) and the depth noise at its
+                     # range, at best: over the weld's tolerance (see _confidence, expected_error).
+                     "expected_error": float(np.hypot(noise_k * z * z, (z / focal) / np.sqrt(3.0)))
+                     / params.confidence.path_tolerance}
             if groove is not None and camera is not None:
                 planes = _side_planes(obj_points, obj_normals, path, z / focal,
                                       device)
