@@ -111,10 +111,14 @@ class Evidence:
         ramps = RAMPS | _param_ramps(self.params)
         return {k: _ramp(v, *ramps[k]) for k, v in self.values().items()}
 
-    def confidence(self) -> float:
+    def confidence(self, placed: bool = True) -> float:
+        """The confidence; ``placed`` False leaves out the expected error (how sure the joint is
+        there at all, whether or not the sensor can place its path within the tolerance)."""
         scores = self.scores()
         key = scores.pop("open")
         precise = scores.pop("expected_error")
+        if not placed:
+            precise = 1.0
         rest = np.array(list(scores.values()))
         if key <= 0 or precise <= 0 or np.any(rest <= 0):
             return 0.0

@@ -188,21 +188,19 @@ class SeamExtractor:
         contact = self._contact(points, work, nres.normals, support.noise_k, focal, timer, meta, dict(dbg), fail,
                                 camera)
         if contact.ok and not self._beside(contact.path, result.debug or {}):
-            # The workpiece's two parts face each other across an open gap (the refused seam runs
-            # between them): a joint the gap method saw but could not place is not made good by
-            # a line elsewhere.
+            # The two parts face each other across a gap the gap method was sure of and could not
+            # place within the tolerance: that gap is the joint, and a line elsewhere does not
+            # make it good.
             return result
         return contact if contact.ok or contact.confidence > result.confidence else result
 
     def _beside(self, path: np.ndarray, refused: dict) -> bool:
         """Whether a contact line ``path`` lies where the two parts' refused seam ran (median
-        distance within ``interface.max_gap``). True when there was no refused seam, or when it
-        was no gap between the workpiece's halves: no open gap seen past (``open``, ``contrast``)
-        or not the main object in view (``share``)."""
-        candidate, scores = refused.get("path"), refused.get("scores") or {}
-        if candidate is None or len(candidate) < 2 or len(path) == 0:
-            return True
-        if min(scores.get(k, 0.0) for k in ("open", "contrast", "share")) <= 0.0:
+        distance within ``interface.max_gap``). True when there was no refused seam, or when the
+        gap method was unsure of the joint itself (``gap_seen`` False: its confidence without
+        the expected error is below ``confidence.min_confidence``), not only of its placement."""
+        candidate = refused.get("path")
+        if candidate is None or len(candidate) < 2 or len(path) == 0 or not refused.get("gap_seen"):
             return True
         d, _ = nearest_neighbor(path, candidate, self.params.interface.max_gap, device=self.device)
         return bool(np.median(np.where(np.isfinite(d), d, np.inf)) <= self.params.interface.max_gap)
@@ -267,9 +265,10 @@ class SeamExtractor:
         dbg["evidence"] = evidence.to_dict()
         timer.lap("confidence")
         if confidence < p.confidence.min_confidence:
-            scores = evidence.scores()
-            return self._unsure(confidence, scores, timer, meta, dbg | {"path": path, "pieces": pieces,
-                                                                        "scores": scores})
+            # Seen clearly but not placeable within the tolerance: the joint is this gap.
+            seen = evidence.confidence(placed=False) >= p.confidence.min_confidence
+            return self._unsure(confidence, evidence.scores(), timer, meta,
+                                dbg | {"path": path, "pieces": pieces, "gap_seen": seen})
         return SeamResult("ok", seam_points=seam_points, seam_side=side, path=path, torch_dir=torch,
                           length_m=length, gap_m=gap, joint=work.joint, confidence=confidence,
                           timings_ms=timer.total(), debug=dbg | {"pieces": pieces}, **meta)
