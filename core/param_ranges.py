@@ -43,6 +43,7 @@ SEAM_RANGES: dict[str, tuple[float, float, bool]] = {
     "groove.min_groove_sigma": (1.0, 100.0, False),
     "groove.min_step": (0.0005, 0.05, False),
     "groove.max_step": (0.002, 0.2, False),
+    "groove.max_corner_px": (0.5, 100.0, False),
     "normals.smoothing_size": (1.0, 50.0, True),
     "normals.max_depth_change_factor": (0.001, 1.0, False),
     "edges.hc_canny_low": (0.01, 10.0, False),
@@ -61,6 +62,9 @@ SEAM_RANGES: dict[str, tuple[float, float, bool]] = {
     "path.max_bridge": (0.001, 0.5, False),
     "path.outlier_distance": (0.0005, 0.1, False),
     "confidence.min_confidence": (0.0, 1.0, False),
+    "confidence.path_tolerance": (0.0002, 0.05, False),
+    "confidence.min_share": (0.01, 0.5, False),
+    "confidence.min_contrast": (0.01, 0.5, False),
 }
 
 

@@ -84,13 +84,16 @@ def _two_surfaces(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footpr
 
     Sides are the object's points ``band`` (2-8) px from the line (the crease itself left out), split by
     the sign of ``(p - P_k) . (t_k x n_p)``. A crease between two parts bends (fillet, T) or
-    steps (lap); a line drawn across one smooth surface does neither."""
+    steps (lap); a line drawn across one smooth surface does neither. NaN, NaN when either
+    side has too few points to tell."""
     split = _split_sides(obj, normals, path, footprint, device, band)
+    # Too few points either side: nothing is known of the surfaces (NaN), which is no evidence
+    # of flat, flush sides (a line along the object's own rim has a surface on one side only).
     if split is None:
-        return 0.0, 0.0
+        return float("nan"), float("nan")
     p, n, side = split
     if side.sum() < 10 or (~side).sum() < 10:
-        return 0.0, 0.0
+        return float("nan"), float("nan")
     na, nb = n[side].mean(0), n[~side].mean(0)
     cos = float(na @ nb / max(np.linalg.norm(na) * np.linalg.norm(nb), 1e-12))
     c, nrm = _robust_plane(p[side])
@@ -227,6 +230,21 @@ def _snap(path: np.ndarray, planes, kind: str, footprint: float) -> np.ndarray:
     return q if np.median(moved) <= 2.0 * footprint else path
 
 
+def corner_offset(path: np.ndarray, planes) -> float:
+    """Median distance (m) of the path from the line where the two side planes meet (inf when
+    the planes are within 30 degrees of parallel: no corner line)."""
+    (ca, na), (cb, nb) = planes
+    u = np.cross(na, nb)
+    if np.linalg.norm(u) < 0.5:
+        return float("inf")
+    u /= np.linalg.norm(u)
+    m = path.mean(0)
+    x0 = np.linalg.solve(np.stack([na, nb, u]), np.array([na @ ca, nb @ cb, u @ m]))
+    r = path - x0
+    r -= (r @ u)[:, None] * u
+    return float(np.median(np.linalg.norm(r, axis=1)))
+
+
 @dataclass
 class ContactLine:
     path: np.ndarray        # (K, 3) principal curve through the marks
@@ -313,7 +331,11 @@ def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarra
                      "marked": marked,
                      "marks_per_pixel": len(marks) * (z / focal) / extent, "balance": balance,
                      "crease_fraction": crease_fraction, "near_fraction": float(near.mean()),
-                     "residual_px": residual_px, "length_px": length / (z / focal)}
+                     "residual_px": residual_px, "length_px": length / (z / focal),
+                     # A line is placed to its pixel (RMS f / sqrt(3)) and the depth noise at its
+                     # range, at best: over the weld's tolerance (see _confidence, expected_error).
+                     "expected_error": float(np.hypot(noise_k * z * z, (z / focal) / np.sqrt(3.0)))
+                     / params.confidence.path_tolerance}
             if groove is not None and camera is not None:
                 planes = _side_planes(obj_points, obj_normals, path, z / focal,
                                       device)
@@ -322,6 +344,10 @@ def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarra
                 path = trim_ends(groove, path, _path_pixels(path, camera, fp, params.path.spacing, every=True),
                                  window)
                 if planes is not None and angle >= CREASE_DEG:
+                    # Where the fitted planes are nearly parallel (a crease the sensor rounded), they
+                    # meet at the line only if no step separates them.
+                    off = corner_offset(path, planes)
+                    terms["corner_px"] = (off if np.isfinite(off) else step) / (z / focal)
                     path = _snap(path, planes, "crease", z / focal)
                 elif planes is not None and angle < FLAT_SIDES_DEG and step >= params.groove.min_step:
                     foot = _lap_foot(path, obj_points, planes, z / focal,

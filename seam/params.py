@@ -169,6 +169,11 @@ class GrooveStage:
     full evidence at twice this."""
     max_step: float = 0.030
     """Steps higher than this (m) are not a lap of plates (a box on a box)."""
+    max_corner_px: float = 6.0
+    """A crease (T or corner fillet) lies where the planes of the surfaces either side meet: a
+    contact line farther than this (px, median) from their corner line (or, for side planes
+    within 30 degrees of parallel, with a step this high between them) has no crease evidence;
+    within half of it, full evidence."""
 
 
 @dataclass(frozen=True)
@@ -178,6 +183,20 @@ class ConfidenceStage:
     both rims with the gap open between them, gap consistency, residuals, rim density) is below
     this is reported as ``no_seam`` with the reason: a robot must not weld where the pipeline
     is unsure, and a missed seam costs a retake, a wrong one a workpiece. 0 reports every seam."""
+    path_tolerance: float = 0.005
+    """The largest path error (m) the weld tolerates: a two-part seam whose expected path error
+    (the frame's depth noise at the seam's range and the pixel footprint, over the fraction of
+    the path that rests on both rims; ``seam/_confidence.py``, ``expected_error``) reaches this
+    has no confidence; below half of it the term costs nothing, and in between it scales the
+    confidence down."""
+    min_share: float = 0.25
+    """The two halves hold at least this fraction of the largest object's pixels (no evidence
+    below; full evidence at twice this): the workpiece is the main thing in view, and two
+    patches of valid depth on a piece of clutter are not its halves."""
+    min_contrast: float = 0.1
+    """The pairs' midpoints see past the surface more often than the pixels beside their rims
+    fall off the rims' own halves by at least this (no evidence; full at twice this): on a
+    surface riddled with dropouts an invalid midpoint is chance, not a gap."""
 
 
 @dataclass(frozen=True)

@@ -191,6 +191,11 @@ class SeamExtractor:
         camera = (intr.fx, intr.fy, intr.cx - roi.x0, intr.cy - roi.y0) if intr else None
         contact = self._contact(points, work, normals, support.noise_k, focal, timer, meta, dict(dbg), fail,
                                 camera)
+        if contact.ok and not self._beside(contact.path, result.debug or {}):
+            # The two parts face each other across a gap the gap method was sure of and could not
+            # place within the tolerance: that gap is the joint, and a line elsewhere does not
+            # make it good.
+            return result
         return contact if contact.ok or contact.confidence > result.confidence else result
 
     def _normals_and_edges(self, points: np.ndarray, obj: np.ndarray, smoothing: float, timer: _Timer
@@ -211,6 +216,17 @@ class SeamExtractor:
         labels = detect_edges(points, nres.normals, eprm, device=self.device).labels
         timer.lap("edges")
         return nres.normals, (labels & EDGELABEL_HIGH_CURVATURE) != 0
+
+    def _beside(self, path: np.ndarray, refused: dict) -> bool:
+        """Whether a contact line ``path`` lies where the two parts' refused seam ran (median
+        distance within ``interface.max_gap``). True when there was no refused seam, or when the
+        gap method was unsure of the joint itself (``gap_seen`` False: its confidence without
+        the expected error is below ``confidence.min_confidence``), not only of its placement."""
+        candidate = refused.get("path")
+        if candidate is None or len(candidate) < 2 or len(path) == 0 or not refused.get("gap_seen"):
+            return True
+        d, _ = nearest_neighbor(path, candidate, self.params.interface.max_gap, device=self.device)
+        return bool(np.median(np.where(np.isfinite(d), d, np.inf)) <= self.params.interface.max_gap)
 
     def _smoothing(self, points: np.ndarray, object_mask: np.ndarray, focal: float) -> float:
         """Normal window (px): the parameter, or 5 mm on the objects' surface (3-10 px)."""
@@ -262,14 +278,20 @@ class SeamExtractor:
         torch = torch_directions(path, ca, cb, radius=max(3 * band, 0.006), device=self.device)
         timer.lap("torch")
         largest = max((len(o) for o in work.objects or []), default=1)
+        side_of = np.zeros(valid.size, dtype=np.int8)
+        side_of[a.pixels], side_of[b.pixels] = 1, 2
         evidence = interface_evidence(path, centres, pairs, ca, cb, local_gap, len(seam_points), footprint, p,
                                       self.device, points, valid, noise_k,
-                                      share=(len(a.pixels) + len(b.pixels)) / max(largest, 1))
+                                      share=(len(a.pixels) + len(b.pixels)) / max(largest, 1),
+                                      side=side_of.reshape(valid.shape))
         confidence = evidence.confidence()
         dbg["evidence"] = evidence.to_dict()
         timer.lap("confidence")
         if confidence < p.confidence.min_confidence:
-            return self._unsure(confidence, evidence.scores(), timer, meta, dbg | {"path": path, "pieces": pieces})
+            # Seen clearly but not placeable within the tolerance: the joint is this gap.
+            seen = evidence.confidence(placed=False) >= p.confidence.min_confidence
+            return self._unsure(confidence, evidence.scores(), timer, meta,
+                                dbg | {"path": path, "pieces": pieces, "gap_seen": seen})
         return SeamResult("ok", seam_points=seam_points, seam_side=side, path=path, torch_dir=torch,
                           length_m=length, gap_m=gap, joint=work.joint, confidence=confidence,
                           timings_ms=timer.total(), debug=dbg | {"pieces": pieces}, **meta)
