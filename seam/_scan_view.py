@@ -170,12 +170,34 @@ def quaternion_pose(viewpoint) -> np.ndarray:
 
 
 def _mul(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
-    """``points (N, k) @ matrix (k, m)`` as k broadcast multiply-adds: for the thin matrices here this
-    beats BLAS, whose threads only contend on a busy machine."""
-    out = points[:, :1] * matrix[0]
-    for j in range(1, matrix.shape[0]):
-        out += points[:, j:j + 1] * matrix[j]
+    """``points (N, k) @ matrix (k, m)`` as k multiply-adds per output column: for the thin matrices here
+    this beats BLAS, whose threads only contend on a busy machine. Column by column (1-D loops of N),
+    not as ``(N, 1) * (m,)`` broadcasts, whose inner loops are m long: 3-4x faster, the same bits."""
+    out = np.empty((len(points), matrix.shape[1]), dtype=np.result_type(points.dtype, matrix.dtype))
+    for j in range(matrix.shape[1]):
+        col = points[:, 0] * matrix[0, j]
+        for i in range(1, matrix.shape[0]):
+            col += points[:, i] * matrix[i, j]
+        out[:, j] = col
     return out
+
+
+def _rows(a: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``a[mask]`` for a boolean row mask (``a`` itself when it keeps every row): ``take`` on the kept
+    indices, 4-5x faster than boolean indexing of an (N, k) array."""
+    if mask.all():
+        return a
+    return a.take(np.flatnonzero(mask), axis=0)
+
+
+def _col_min(a: np.ndarray) -> np.ndarray:
+    """``a.min(axis=0)`` of an (N, k) array, one column at a time (an axis-0 reduction of a thin array
+    loops k elements at a time: 20x slower)."""
+    return np.array([a[:, j].min() for j in range(a.shape[1])])
+
+
+def _col_max(a: np.ndarray) -> np.ndarray:
+    return np.array([a[:, j].max() for j in range(a.shape[1])])
 
 
 def _plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -268,8 +290,8 @@ def _sides(sample: np.ndarray, h: np.ndarray, normal: np.ndarray, band: float,
     """
     e1, e2 = _plane_basis(normal)
     ab = _mul(sample, np.stack([e1, e2], axis=1))
-    cell = np.floor((ab - ab.min(axis=0)) / (2 * OBJECT_CELL_M)).astype(np.int64)
-    shape = tuple(cell.max(axis=0) + 1)
+    cell = np.floor((ab - _col_min(ab)) / (2 * OBJECT_CELL_M)).astype(np.int64)
+    shape = tuple(_col_max(cell) + 1)
     flat = cell[:, 0] * shape[1] + cell[:, 1]
     table = (np.bincount(flat[np.abs(h) < band], minlength=shape[0] * shape[1]) >= 2).reshape(shape)
     over = enclosed(table).reshape(-1)[flat]
@@ -310,13 +332,13 @@ def find_candidates(ab: np.ndarray, h: np.ndarray, max_height: float, max_gap: f
     only when table cells lie on all four sides of it.
     """
     near = (h > -BACKDROP_BELOW_M) & (h < max_height)
-    q, hq = ab[near], h[near]
+    q, hq = _rows(ab, near), h[near]
     if len(q) < MIN_CANDIDATE_POINTS:
         return []
-    lo = q.min(axis=0)
+    lo = _col_min(q)
     join = int(np.ceil(0.5 * max_gap / OBJECT_CELL_M))
     cell = np.floor((q - lo) / OBJECT_CELL_M).astype(np.int64) + join
-    shape = tuple(cell.max(axis=0) + 1 + join)
+    shape = tuple(_col_max(cell) + 1 + join)
     flat = cell[:, 0] * shape[1] + cell[:, 1]
     counts = np.bincount(flat, minlength=shape[0] * shape[1])
     mean_h = np.bincount(flat, hq, minlength=shape[0] * shape[1]) / np.maximum(counts, 1)
@@ -384,45 +406,51 @@ def zbuffer(q: np.ndarray, index: np.ndarray, intr: CameraIntrinsics,
     u = np.rint(q[:, 0] * (k.fx / q[:, 2]) + k.cx)
     v = np.rint(q[:, 1] * (k.fy / q[:, 2]) + k.cy)
     inside = (q[:, 2] > 1e-3) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
-    q, index = q[inside], index[inside]
-    pix = v[inside].astype(np.int64) * k.width + u[inside].astype(np.int64)
+    q, index, u, v = _rows(q, inside), index[inside], u[inside], v[inside]   # (a view's image spans its points)
+    pix = v.astype(np.int64) * k.width + u.astype(np.int64)
     n_pix = k.width * k.height
     # No sort: the nearest depth per pixel, then the points within surface_depth of it.
     z = q[:, 2]
     z_near = np.full(n_pix, np.inf, dtype=z.dtype)
     np.minimum.at(z_near, pix, z)
-    near = z - z_near[pix] <= surface_depth
-    count = np.bincount(pix[near], minlength=n_pix)
-    hit = count > 0
+    z_at = z_near[pix]
+    near = z - z_at <= surface_depth
+    pix_near, q_near = pix[near], _rows(q, near)
+    count = np.bincount(pix_near, minlength=n_pix)
+    hit = np.flatnonzero(count)
     grid = np.full((n_pix, 3), np.nan, dtype=np.float32)
     for axis in range(3):
-        grid[hit, axis] = np.bincount(pix[near], q[near, axis], minlength=n_pix)[hit] / count[hit]
+        grid[hit, axis] = np.bincount(pix_near, q_near[:, axis], minlength=n_pix)[hit] / count[hit]
     owner = np.full(n_pix, -1, dtype=np.int64)
-    nearest = z == z_near[pix]
+    nearest = z == z_at
     owner[pix[nearest]] = index[nearest]
     return grid.reshape(k.height, k.width, 3), owner
 
 
 def fill_single_holes(grid: np.ndarray, pixel_m: float) -> int:
-    """Fill empty pixels between two opposite valid neighbours of similar depth (in place); count filled."""
+    """Fill empty pixels between two opposite valid neighbours of similar depth (in place); count filled.
+
+    Only the empty pixels are visited (flat indices into the padded grid), not every pixel of four
+    shifted copies of the image."""
     z = grid[..., 2]
-    empty = ~np.isfinite(z)
-    tol = max(3.0 * pixel_m, 0.003)
-    p = np.pad(grid, ((1, 1), (1, 1), (0, 0)), constant_values=np.nan)
     h, w = z.shape
-    best_dz = np.full(z.shape, np.inf, dtype=np.float32)
-    fill = np.full(grid.shape, np.nan, dtype=np.float32)
+    tol = max(3.0 * pixel_m, 0.003)
+    p = np.pad(grid, ((1, 1), (1, 1), (0, 0)), constant_values=np.nan).reshape(-1, 3)
+    vv, uu = np.nonzero(~np.isfinite(z))
+    centre = (vv + 1) * (w + 2) + (uu + 1)
+    best_dz = np.full(len(centre), np.inf, dtype=np.float32)
+    fill = np.full((len(centre), 3), np.nan, dtype=np.float32)
     for (dv, du) in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        a = p[1 - dv:1 - dv + h, 1 - du:1 - du + w]
-        b = p[1 + dv:1 + dv + h, 1 + du:1 + du + w]
+        step = dv * (w + 2) + du
+        a, b = p.take(centre - step, axis=0), p.take(centre + step, axis=0)
         with np.errstate(invalid="ignore"):
-            dz = np.abs(a[..., 2] - b[..., 2])
-            take = empty & (dz < tol) & (dz < best_dz)
+            dz = np.abs(a[:, 2] - b[:, 2])
+            take = np.flatnonzero((dz < tol) & (dz < best_dz))
         best_dz[take] = dz[take]
-        fill[take] = 0.5 * (a[take] + b[take])
-    done = np.isfinite(best_dz)
-    grid[done] = fill[done]
-    return int(done.sum())
+        fill[take] = 0.5 * (a.take(take, axis=0) + b.take(take, axis=0))
+    done = np.flatnonzero(np.isfinite(best_dz))
+    grid[vv[done], uu[done]] = fill[done]
+    return int(len(done))
 
 
 @dataclass(frozen=True)
@@ -440,18 +468,20 @@ def crop_points(plane: SupportPlane, cand: Candidate, ab: np.ndarray, h: np.ndar
     ``sqrt(POINTS_PER_PIXEL / rho)``, ``rho`` the median points per m^2 over its 1 cm cells holding points
     (cells under a quarter of the 90th percentile are holes' and the border's, left out)."""
     local = _mul(ab - cand.centre, cand.axes.T)
-    inside = (np.abs(local) <= cand.half).all(axis=1) & (h >= -BACKDROP_BELOW_M) & (h <= max_height)
+    inside = ((np.abs(local[:, 0]) <= cand.half[0]) & (np.abs(local[:, 1]) <= cand.half[1])
+              & (h >= -BACKDROP_BELOW_M) & (h <= max_height))
     idx = np.flatnonzero(inside)
     if len(idx) < MIN_CANDIDATE_POINTS:
         return None
-    cells = np.floor((local[idx] + cand.half) / OBJECT_CELL_M).astype(np.int64)
+    shifted = local.take(idx, axis=0) + cand.half
+    cells = np.floor(shifted / OBJECT_CELL_M).astype(np.int64)
     n_cells = np.floor(2 * cand.half / OBJECT_CELL_M).astype(np.int64) + 1
     per_cell = np.bincount(np.clip(cells[:, 0], 0, n_cells[0] - 1) * n_cells[1]
                            + np.clip(cells[:, 1], 0, n_cells[1] - 1))
     per_cell = per_cell[per_cell > 0]
     full = per_cell[per_cell >= 0.25 * np.percentile(per_cell, 90)]
     rho = float(np.median(full)) / OBJECT_CELL_M ** 2
-    pixel = stripe_free_pixel(local[idx] + cand.half, max(float(np.sqrt(POINTS_PER_PIXEL / rho)), 2e-4))
+    pixel = stripe_free_pixel(shifted, max(float(np.sqrt(POINTS_PER_PIXEL / rho)), 2e-4))
     return Crop(idx, pixel, float(1.0 / np.sqrt(rho)))
 
 
@@ -480,7 +510,7 @@ def stripe_free_pixel(local: np.ndarray, pixel: float) -> float:
     best, best_share = pixel, np.inf
     for _ in range(PIXEL_STEPS + 1):
         cells = np.floor(local / pixel).astype(np.int64)
-        shape = tuple(cells.max(axis=0) + 1)
+        shape = tuple(_col_max(cells) + 1)
         occupied = np.zeros(shape, dtype=bool)
         occupied[cells[:, 0], cells[:, 1]] = True
         share = stripe_holes(occupied) / max(int(occupied.sum()), 1)
@@ -511,9 +541,9 @@ def support_view(points: np.ndarray, plane: SupportPlane, cand: Candidate, crop:
     origin = foot - VIRTUAL_HEIGHT_M * z_axis
     pose = np.eye(4)
     pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x_axis, y_axis, z_axis, origin
-    q = _mul((points[idx] - origin).astype(np.float32), pose[:3, :3].astype(np.float32))
+    q = _mul((points.take(idx, axis=0) - origin).astype(np.float32), pose[:3, :3].astype(np.float32))
     good = q[:, 2] > 1e-3
-    q, idx = q[good], idx[good]
+    q, idx = _rows(q, good), idx[good]
     a, b = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
     # The image spans the points and the rectangle's corners on the plane (where a backdrop has no points).
     signs = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.float64)
