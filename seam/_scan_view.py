@@ -200,6 +200,14 @@ def _col_max(a: np.ndarray) -> np.ndarray:
     return np.array([a[:, j].max() for j in range(a.shape[1])])
 
 
+def _shift(a: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """``a + offset`` for an (N, k) array and a (k,) offset, one column at a time (the same bits)."""
+    out = np.empty(a.shape, dtype=np.result_type(a.dtype, offset.dtype))
+    for j in range(a.shape[1]):
+        np.add(a[:, j], offset[j], out=out[:, j])
+    return out
+
+
 def _plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
@@ -247,8 +255,9 @@ def find_support_plane(points: np.ndarray, up: np.ndarray | None, max_height: fl
             near = np.abs(h) < band
             if near.sum() < 50:
                 break
-            c = sample[near].mean(axis=0)
-            q = sample[near] - c
+            inl = _rows(sample, near)
+            c = inl.mean(axis=0)
+            q = inl - c
             n = np.linalg.eigh(q.T @ q)[1][:, 0]
             plane = np.r_[n, -n @ c]
             h = _mul(sample, plane[:3, None])[:, 0] + plane[3]
@@ -467,13 +476,13 @@ def crop_points(plane: SupportPlane, cand: Candidate, ab: np.ndarray, h: np.ndar
     """Points of the rectangle of ``cand`` (feet ``ab``, heights ``h`` of all input points), and the pixel:
     ``sqrt(POINTS_PER_PIXEL / rho)``, ``rho`` the median points per m^2 over its 1 cm cells holding points
     (cells under a quarter of the 90th percentile are holes' and the border's, left out)."""
-    local = _mul(ab - cand.centre, cand.axes.T)
+    local = _mul(_shift(ab, -cand.centre), cand.axes.T)
     inside = ((np.abs(local[:, 0]) <= cand.half[0]) & (np.abs(local[:, 1]) <= cand.half[1])
               & (h >= -BACKDROP_BELOW_M) & (h <= max_height))
     idx = np.flatnonzero(inside)
     if len(idx) < MIN_CANDIDATE_POINTS:
         return None
-    shifted = local.take(idx, axis=0) + cand.half
+    shifted = _shift(local.take(idx, axis=0), cand.half)
     cells = np.floor(shifted / OBJECT_CELL_M).astype(np.int64)
     n_cells = np.floor(2 * cand.half / OBJECT_CELL_M).astype(np.int64) + 1
     per_cell = np.bincount(np.clip(cells[:, 0], 0, n_cells[0] - 1) * n_cells[1]
@@ -541,7 +550,7 @@ def support_view(points: np.ndarray, plane: SupportPlane, cand: Candidate, crop:
     origin = foot - VIRTUAL_HEIGHT_M * z_axis
     pose = np.eye(4)
     pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x_axis, y_axis, z_axis, origin
-    q = _mul((points.take(idx, axis=0) - origin).astype(np.float32), pose[:3, :3].astype(np.float32))
+    q = _mul(_shift(points.take(idx, axis=0), -origin).astype(np.float32), pose[:3, :3].astype(np.float32))
     good = q[:, 2] > 1e-3
     q, idx = _rows(q, good), idx[good]
     a, b = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
@@ -589,11 +598,26 @@ def _map_back(result: SeamResult, view: VirtualView, points: np.ndarray, device:
     if not result.ok:
         return result
     flat = view.grid.reshape(-1, 3)
-    pix = np.flatnonzero(np.isfinite(flat[:, 2]))
     owner = np.zeros(0, dtype=np.int64)
     if len(result.seam_points):
-        _, i = nearest_neighbor(result.seam_points.astype(np.float32), flat[pix], 1e-4, device=device)
-        owner = np.where(i >= 0, view.owner[pix[np.maximum(i, 0)]], -1)
+        sp = result.seam_points.astype(np.float32)
+        # A seam point is a pixel's own point: its pixel is where it projects (the mean of points in
+        # a pixel's frustum stays in it). Where that pixel holds another point (rounding at a pixel's
+        # border), the nearest pixel point within 0.1 mm, as for every point before (a hash grid
+        # over all of the view's pixels, ~10 ms a view).
+        k = view.intrinsics
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.rint(sp[:, 0] * (k.fx / sp[:, 2]) + k.cx)
+            v = np.rint(sp[:, 1] * (k.fy / sp[:, 2]) + k.cy)
+        inside = (sp[:, 2] > 0) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
+        at = np.where(inside, v, 0).astype(np.int64) * k.width + np.where(inside, u, 0).astype(np.int64)
+        same = inside & (flat[at] == sp).all(axis=1)
+        owner = np.where(same, view.owner[at], -1)
+        miss = np.flatnonzero(~same)
+        if len(miss):
+            pix = np.flatnonzero(np.isfinite(flat[:, 2]))
+            _, i = nearest_neighbor(sp[miss], flat[pix], 1e-4, device=device)
+            owner[miss] = np.where(i >= 0, view.owner[pix[np.maximum(i, 0)]], -1)
     real = owner >= 0
     result.seam_side = result.seam_side[real]
     result.seam_points = points[owner[real]].astype(np.float64)

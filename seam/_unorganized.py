@@ -152,7 +152,8 @@ def extract_unorganized(frame: Frame, params, device: str, timer, meta, organize
                             organized)
     if kind == "origin":
         return _sensor_view(frame, pts, np.eye(4), "origin", options, params, device, timer, meta, organized)
-    valid = pts[np.isfinite(pts).all(1)]
+    finite = np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1]) & np.isfinite(pts[:, 2])
+    valid = pts if finite.all() else pts.take(np.flatnonzero(finite), axis=0)
     if len(valid) < 500:
         from weldseam.seam._scan_view import ScanResult
 
