@@ -346,7 +346,7 @@ def find_candidates(ab: np.ndarray, h: np.ndarray, max_height: float, max_gap: f
         return []
     lo = _col_min(q)
     join = int(np.ceil(0.5 * max_gap / OBJECT_CELL_M))
-    cell = np.floor((q - lo) / OBJECT_CELL_M).astype(np.int64) + join
+    cell = np.floor(_shift(q, -lo) / OBJECT_CELL_M).astype(np.int64) + join
     shape = tuple(_col_max(cell) + 1 + join)
     flat = cell[:, 0] * shape[1] + cell[:, 1]
     counts = np.bincount(flat, minlength=shape[0] * shape[1])
@@ -449,14 +449,15 @@ def fill_single_holes(grid: np.ndarray, pixel_m: float) -> int:
     centre = (vv + 1) * (w + 2) + (uu + 1)
     best_dz = np.full(len(centre), np.inf, dtype=np.float32)
     fill = np.full((len(centre), 3), np.nan, dtype=np.float32)
+    pz = np.ascontiguousarray(p[:, 2])
     for (dv, du) in ((0, 1), (1, 0), (1, 1), (1, -1)):
         step = dv * (w + 2) + du
-        a, b = p.take(centre - step, axis=0), p.take(centre + step, axis=0)
         with np.errstate(invalid="ignore"):
-            dz = np.abs(a[:, 2] - b[:, 2])
+            dz = np.abs(pz.take(centre - step) - pz.take(centre + step))
             take = np.flatnonzero((dz < tol) & (dz < best_dz))
         best_dz[take] = dz[take]
-        fill[take] = 0.5 * (a.take(take, axis=0) + b.take(take, axis=0))
+        at = centre[take]
+        fill[take] = 0.5 * (p.take(at - step, axis=0) + p.take(at + step, axis=0))
     done = np.flatnonzero(np.isfinite(best_dz))
     grid[vv[done], uu[done]] = fill[done]
     return int(len(done))
@@ -533,8 +534,9 @@ def stripe_free_pixel(local: np.ndarray, pixel: float) -> float:
 
 
 def support_view(points: np.ndarray, plane: SupportPlane, cand: Candidate, crop: Crop, e1: np.ndarray,
-                 e2: np.ndarray, tilt_deg: float = 0.0) -> VirtualView | None:
-    """The virtual camera over ``cand`` and the organized cloud of its ``crop`` of ``points``.
+                 e2: np.ndarray, tilt_deg: float = 0.0, cropped: np.ndarray | None = None) -> VirtualView | None:
+    """The virtual camera over ``cand`` and the organized cloud of its ``crop`` of ``points``
+    (``cropped``: ``points[crop.index]`` when the caller has it, for the views of one candidate).
 
     The camera looks at the rectangle's centre on the plane from ``VIRTUAL_HEIGHT_M``
     away, down the normal turned by ``tilt_deg`` about the candidate's main axis
@@ -550,7 +552,8 @@ def support_view(points: np.ndarray, plane: SupportPlane, cand: Candidate, crop:
     origin = foot - VIRTUAL_HEIGHT_M * z_axis
     pose = np.eye(4)
     pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x_axis, y_axis, z_axis, origin
-    q = _mul(_shift(points.take(idx, axis=0), -origin).astype(np.float32), pose[:3, :3].astype(np.float32))
+    cropped = points.take(idx, axis=0) if cropped is None else cropped
+    q = _mul(_shift(cropped, -origin).astype(np.float32), pose[:3, :3].astype(np.float32))
     good = q[:, 2] > 1e-3
     q, idx = _rows(q, good), idx[good]
     a, b = q[:, 0] / q[:, 2], q[:, 1] / q[:, 2]
@@ -729,11 +732,15 @@ def extract_support_plane(points: np.ndarray, options: ScanOptions, params, devi
         return fail("nothing stands on the support plane")
 
     crops: dict[int, Crop | None] = {}
+    cropped: dict[int, np.ndarray] = {}
 
     def look(k: int, tilt: float) -> tuple[SeamResult, VirtualView] | None:
         if k not in crops:
             crops[k] = crop_points(plane, cands[k], ab, h, max_height)
-        view = None if crops[k] is None else support_view(points, plane, cands[k], crops[k], e1, e2, tilt)
+            if crops[k] is not None:  # the crop's points, gathered once for all views of the candidate
+                cropped[k] = points.take(crops[k].index, axis=0)
+        view = None if crops[k] is None else support_view(points, plane, cands[k], crops[k], e1, e2, tilt,
+                                                          cropped[k])
         timer.lap("organize")
         if view is None:
             return None
