@@ -414,8 +414,10 @@ def zbuffer(q: np.ndarray, index: np.ndarray, intr: CameraIntrinsics,
     k = intr
     u = np.rint(q[:, 0] * (k.fx / q[:, 2]) + k.cx)
     v = np.rint(q[:, 1] * (k.fy / q[:, 2]) + k.cy)
-    inside = (q[:, 2] > 1e-3) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
-    q, index, u, v = _rows(q, inside), index[inside], u[inside], v[inside]   # (a view's image spans its points)
+    if len(q) and not (q[:, 2].min() > 1e-3 and u.min() >= 0 and u.max() < k.width and v.min() >= 0
+                       and v.max() < k.height):  # (a view's image spans its points: four reductions say so)
+        inside = (q[:, 2] > 1e-3) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
+        q, index, u, v = _rows(q, inside), index[inside], u[inside], v[inside]
     pix = v.astype(np.int64) * k.width + u.astype(np.int64)
     n_pix = k.width * k.height
     # No sort: the nearest depth per pixel, then the points within surface_depth of it.
