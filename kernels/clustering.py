@@ -131,7 +131,7 @@ class _Engine(ChunkedEngine):
         wp.launch(_unions, dim=threads, device=self.device,
                   inputs=[g.view, starts, float(tol * tol), win, parent, n_cells, chunk])
         sizes = rank_components(c, self._launch, parent, g.view.idx, n, n_all, int(prm.min_cluster_size),
-                                prm.max_cluster_size, labels)
+                                prm.max_cluster_size, labels, host=self.device == "cpu" and not self.parallel)
         return ClusterResult(to_host(labels, n_all), sizes)
 
 
