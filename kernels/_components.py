@@ -62,6 +62,8 @@ def _compact(flag: wp.array(dtype=wp.int32), incl: wp.array(dtype=wp.int32), siz
         k += 1
 
 
+# (A chunked kernel: its head and loop are every chunked kernel's, see _funcs.chunk_span;
+# a Warp kernel cannot take its body as an argument.)
 @wp.kernel(enable_backward=False)
 def _ranks(val: wp.array(dtype=wp.int32), size: wp.array(dtype=wp.int32), rank_of: wp.array(dtype=wp.int32),
            sizes: wp.array(dtype=wp.int32), n: int, chunk: int):

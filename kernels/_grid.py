@@ -131,6 +131,8 @@ def _cell_keys(points: wp.array(dtype=wp.vec3), inv: wp.float64, lx: wp.int64, l
         i += 1
 
 
+# (A chunked kernel: its head and loop are every chunked kernel's, see _funcs.chunk_span;
+# a Warp kernel cannot take its body as an argument.)
 @wp.kernel(enable_backward=False)
 def _gather_sorted(points: wp.array(dtype=wp.vec3), val: wp.array(dtype=wp.int32), pos: wp.array(dtype=wp.vec3),
                    n: int, chunk: int):

@@ -58,6 +58,8 @@ def _pixel_unions(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint
         i += 1
 
 
+# (A chunked kernel: its head and loop are every chunked kernel's, see _funcs.chunk_span;
+# a Warp kernel cannot take its body as an argument.)
 @wp.kernel(enable_backward=False)
 def _valid_nodes(points: wp.array(dtype=wp.vec3), mask: wp.array(dtype=wp.uint8), valid: wp.array(dtype=wp.uint8),
                  n: int, chunk: int):

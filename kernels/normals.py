@@ -486,6 +486,8 @@ class NormalEstimation:
 
     def __init__(self, params: NormalParams | None = None, device: str | None = None, *,
                  _parallel: bool | None = None):
+        # The PCL-style front end of every kernel module (parameters, device, the module's engine);
+        # kept in each class, 3 lines, so that its signature and docstring read on their own.
         self.params = params or NormalParams()
         self.device = resolve_device(device)
         self._engine = _Engine(self.device, _parallel)

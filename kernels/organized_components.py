@@ -84,6 +84,8 @@ class OrganizedConnectedComponents:
 
     def __init__(self, params: OrganizedComponentParams | None = None, device: str | None = None, *,
                  _parallel: bool | None = None):
+        # The PCL-style front end of every kernel module (parameters, device, the module's engine);
+        # kept in each class, 3 lines, so that its signature and docstring read on their own.
         self.params = params or OrganizedComponentParams()
         self.device = resolve_device(device)
         self._engine = _engine(self.device, _parallel)

@@ -61,6 +61,7 @@ class CentroidShiftParams:
     exclude_self: bool = False
 
     def __post_init__(self) -> None:
+        # (Range checks shaped like every parameter class's: other fields, limits and words.)
         if not (np.isfinite(self.radius) and self.radius > 0):
             raise InputError(f"centroid shift: radius must be a positive number of metres, got {self.radius}")
         if int(self.max_neighbors) < 0:
@@ -313,6 +314,8 @@ class CentroidShift:
 
     def __init__(self, params: CentroidShiftParams | None = None, device: str | None = None, *,
                  _parallel: bool | None = None):
+        # The PCL-style front end of every kernel module (parameters, device, the module's engine);
+        # kept in each class, 3 lines, so that its signature and docstring read on their own.
         self.params = params or CentroidShiftParams()
         self.device = resolve_device(device)
         self._engine = _Engine(self.device, _parallel)

@@ -179,6 +179,8 @@ def _run_flags(points: wp.array(dtype=wp.vec3), inv: wp.float64, lx: wp.int64, l
         i += 1
 
 
+# (A chunked kernel: its head and loop are every chunked kernel's, see _funcs.chunk_span;
+# a Warp kernel cannot take its body as an argument.)
 @wp.kernel(enable_backward=False)
 def _runs_par(points: wp.array(dtype=wp.vec3), pkey: wp.array(dtype=wp.int64), flag: wp.array(dtype=wp.int32),
               incl: wp.array(dtype=wp.int32), point_run: wp.array(dtype=wp.int32),
@@ -532,6 +534,8 @@ class VoxelGrid:
 
     def __init__(self, params: VoxelGridParams | None = None, device: str | None = None, *,
                  _parallel: bool | None = None):
+        # The PCL-style front end of every kernel module (parameters, device, the module's engine);
+        # kept in each class, 3 lines, so that its signature and docstring read on their own.
         self.params = params or VoxelGridParams()
         self.device = resolve_device(device)
         self._engine = _Engine(self.device, _parallel)

@@ -36,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd", help="chunk compression")
     p.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
                    help="close a chunk after at most S seconds: what a crash can lose (default 1 s)")
+    # (argparse declarations: shaped like every command's options, e.g. seam/cli.py; nothing to share.)
     p.add_argument("--cloud-stride", type=int, default=2, metavar="N",
                    help="Foxglove cloud view keeps every N-th pixel row and column (default 2)")
     p.add_argument("--cloud-rate", type=float, default=10.0, metavar="HZ",

@@ -161,6 +161,7 @@ class RecordingWriter:
         self._chunk_opened_ns = None
 
     def close(self) -> None:
+        # (Shaped like ros2_writer.Ros2BagWriter.close: two writers of two formats, each closing its own.)
         """Write the last chunk and the summary section; close the file if we opened it."""
         if self._closed:
             return

@@ -99,6 +99,7 @@ class Arm:
 
     geometry: ArmGeometry = field(default_factory=ArmGeometry)
 
+    # Four read-only views of the geometry as arrays: one line each, nothing to fold.
     @property
     def lower(self) -> np.ndarray:
         return np.asarray(self.geometry.lower)

@@ -228,7 +228,8 @@ def interface_evidence(path: np.ndarray, centres: np.ndarray, pairs, ca, cb, loc
                     share=float(min(1.0, share)), contrast=contrast, expected_error=expected, params=params)
 
 
-# Contact lines (one object, no gap): term -> (no evidence, full evidence).
+# Contact lines (one object, no gap): term -> (no evidence, full evidence). A table of its own,
+# shaped like RAMPS: other terms with other units.
 CONTACT_RAMPS: dict[str, tuple[float, float]] = {
     "side_angle": (30.0, 60.0),
     "residual_px": (2.0, 0.8),
