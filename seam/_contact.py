@@ -254,17 +254,17 @@ class ContactLine:
     terms: dict | None = None  # evidence: marked, marks_per_pixel, balance, crease_fraction, residual_px
 
 
-def find_contact(points: np.ndarray, objects: list[np.ndarray], jumps: np.ndarray, concave: np.ndarray,
+def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, concave: np.ndarray,
                  normals: np.ndarray, noise_k: float, focal: float, params, device: str | None,
                  groove: GrooveMarks | None = None, camera: tuple[float, float, float, float] | None = None,
                  why: list | None = None) -> ContactLine | None:
-    """The contact line on the workpiece object (:func:`workpiece_object`); ``groove`` adds its
-    marks and the groove evidence (``camera``: fx, fy, cx, cy of the crop's pixels)."""
+    """The contact line on the workpiece object ``obj`` (its flat pixel indices, from
+    :func:`workpiece_object`; None: there is none); ``groove`` adds its marks and the groove
+    evidence (``camera``: fx, fy, cx, cy of the crop's pixels)."""
     shape = jumps.shape
     flat = points.reshape(-1, 3)
     best = None
     why = [] if why is None else why  # the reasons a candidate line was rejected, for the caller
-    obj = workpiece_object(flat, objects)
     if obj is None:
         return None
     obj_points, obj_normals = flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj]

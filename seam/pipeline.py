@@ -177,18 +177,19 @@ class SeamExtractor:
         timer.lap("parts")
         dbg["parts"] = [roi.to_frame(pt.pixels) for pt in work.parts]
         dbg["barrier"] = roi.paste(work.barrier) if work.barrier is not None else None
+        # The contact-line route: one object holding both halves (a scan's side views skip it).
+        contact_ok = bool(work.objects) and frame.meta.get("contact", True)
+        camera = (intr.fx, intr.fy, intr.cx - roi.x0, intr.cy - roi.y0) if intr else None
         if len(work.parts) < 2:
-            if not work.objects or not frame.meta.get("contact", True):
+            if not contact_ok:
                 return fail(work.reason or "one part only")
-            camera = (intr.fx, intr.fy, intr.cx - roi.x0, intr.cy - roi.y0) if intr else None
             return self._contact(points, work, normals, support.noise_k, focal, timer, meta, dbg, fail,
                                  camera)
         result = self._interface(work, normals, focal, timer, meta, dbg, fail, points, valid, support.noise_k)
-        if result.ok or not work.objects or not frame.meta.get("contact", True):
+        if result.ok or not contact_ok:
             return result
         # Two parts that are no joint (a stereo shadow splits a T joint's plates, an occluding
         # edge a lap's): the joint may still be a line on the workpiece object.
-        camera = (intr.fx, intr.fy, intr.cx - roi.x0, intr.cy - roi.y0) if intr else None
         contact = self._contact(points, work, normals, support.noise_k, focal, timer, meta, dict(dbg), fail,
                                 camera)
         if contact.ok and not self._beside(contact.path, result.debug or {}):
@@ -318,19 +319,19 @@ class SeamExtractor:
                 dbg["groove_marks"] = dbg["roi"].paste(groove.marks)
         timer.lap("groove")
         why: list[str] = []
-        line = find_contact(points, work.objects, work.jumps, work.concave, normals, noise_k, focal, p,
+        line = find_contact(points, obj, work.jumps, work.concave, normals, noise_k, focal, p,
                             self.device, groove=groove, camera=camera, why=why)
         timer.lap("contact")
         if line is None:
             return fail("; ".join([work.reason or "one part only", *why[:1]]))
         path = line.path
         flat = points.reshape(-1, 3)
-        obj = flat[line.pixels].astype(np.float64)
-        footprint = float(np.median(obj[:, 2])) / focal
+        line_points = flat[line.pixels].astype(np.float64)
+        footprint = float(np.median(line_points[:, 2])) / focal
         margin = max(0.002, 0.75 * footprint)
-        d, _ = nearest_neighbor(obj, path, margin, device=self.device)
+        d, _ = nearest_neighbor(line_points, path, margin, device=self.device)
         near = np.isfinite(d)
-        seam_points = obj[near]
+        seam_points = line_points[near]
         # Torch direction: the mean surface normal around the contact line, both "halves" alike.
         side = SurfaceSamples(seam_points, normals.reshape(-1, 3)[line.pixels][near])
         torch = torch_directions(path, side, side, radius=max(3 * margin, 0.006), device=self.device)
