@@ -178,8 +178,13 @@ def test_a_killed_node_is_restarted_and_the_stream_resumes(local_cell):
     after = [r["value"] for r in rec if r["t_ns"] > local_cell["killed_at"]]
     before = [r["value"] for r in rec if r["t_ns"] <= local_cell["killed_at"]]
     assert len(after) >= 20 and after == sorted(after) and after[0] > before[-1]
-    # the restarted relay numbers its output from 0 again; the sink takes that as a restart, not a gap
-    assert [r["seq"] for r in rec if r["t_ns"] > local_cell["killed_at"]][0] < 5
+    # the restarted relay numbers its output from 0 again; the sink takes that as a restart, not a gap.
+    # A few messages the killed relay sent just before the signal may still land after killed_at, so
+    # the restart is the one place where the numbering falls back, not necessarily the first record.
+    seqs = [r["seq"] for r in rec if r["t_ns"] > local_cell["killed_at"]]
+    falls = [i for i in range(1, len(seqs)) if seqs[i] < seqs[i - 1]]
+    assert len(falls) <= 1, seqs
+    assert (seqs[falls[0]] if falls else seqs[0]) < 5, seqs
     resumed = [r["value"] for r in local_cell["rec"] if r["t_ns"] > local_cell["stopped_at"]]
     assert len(resumed) >= 20 and resumed == sorted(resumed)
     run = local_cell["run"]
