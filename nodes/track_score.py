@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.graph import FatalNodeError, Message, Node, NodeIO
+from weldseam.seam.metrics import polyline_distance
 
 TRACE_PHASE = "trace"
 _KEEP_TRUTH_S = 5.0          # truth kept behind the oldest tip sample still to be scored
@@ -203,7 +204,7 @@ class TrackScore(Node):
         if len(path) == 0 or not (self._t[0] <= msg.stamp <= self._t[-1]):
             return
         line, _ = self._line_at(int(msg.stamp))
-        d = np.array([_distance(p, line) for p in path])
+        d = polyline_distance(path, line)   # all points at once (a loop per point cost ~15 % of a core)
         self._seam_sq += float(np.sum(d ** 2))
         self._seam_n += len(d)
         self._seam_max = max(self._seam_max, float(d.max()))
@@ -233,7 +234,7 @@ class TrackScore(Node):
             if self._covered is None:
                 self._covered = np.zeros(len(line), dtype=bool)
                 self._seen = vis.copy()    # what the camera saw when the trace started
-            self._dist.append(_distance(p, line))
+            self._dist.append(float(polyline_distance(p[None], line)[0]))
             self._covered |= np.linalg.norm(line - p, axis=1) <= self.tolerance
             if self.record and len(self._tips_t) < _RECORD_MAX_SAMPLES:    # only a recording needs them
                 self._tips_t.append(stamp)
@@ -325,14 +326,6 @@ class TrackScore(Node):
 
 def _mm(v: float | None) -> str:
     return "-" if v is None else f"{v:.2f} mm"
-
-
-def _distance(p: np.ndarray, line: np.ndarray) -> float:
-    """Distance from point p (3,) to the polyline (N,3), m."""
-    a, b = line[:-1], line[1:]
-    ab = b - a
-    u = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0.0, 1.0)
-    return float(np.min(np.linalg.norm(a + u[:, None] * ab - p, axis=1)))
 
 
 def load_record(path: str):

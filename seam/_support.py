@@ -40,6 +40,9 @@ class Support:
     what a tracked plane must still hold on a later frame."""
     found_by: str = "ransac"
     """"ransac" (searched), "tracked" (the last frame's plane, refitted) or "given" (a prior)."""
+    outline: tuple | None = None
+    """The table's visible outline ``(hull (m, 2), e1, e2)`` (:func:`_table_outline`), None when
+    too little table was seen; a tracked plane keeps the outline of the frame that found it."""
 
 
 TRACK_KEEP = 0.8  # a tracked table plane must still hold this share of the pixels it held
@@ -145,12 +148,17 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
     # Only what stands ON the table: above the table's outline, not beyond its far edge.
     # The outline is the table's largest connected patch: the plane extended also grazes
     # walls and the floor along lines that are not table.
-    # (Found on a half-resolution grid: only its outline matters.)
-    patches = organized_components(points[::2, ::2], table[::2, ::2], OrganizedComponentParams(
-                                   distance_threshold=0.0, depth_factor=0.04, connectivity=8), device=device)
-    table_patch = np.zeros_like(table)
-    table_patch[::2, ::2] = patches.labels == 0
-    outline = _table_outline(points, plane, table_patch)
+    # (Found on a half-resolution grid: only its outline matters.) A tracked plane is the same
+    # table seen from the same camera: its outline is the one found with it (11-12 ms a frame
+    # on this CPU), which a part moving over the table's edge cannot erode either.
+    if found_by == "tracked":
+        outline = tracked.outline
+    else:
+        patches = organized_components(points[::2, ::2], table[::2, ::2], OrganizedComponentParams(
+                                       distance_threshold=0.0, depth_factor=0.04, connectivity=8), device=device)
+        table_patch = np.zeros_like(table)
+        table_patch[::2, ::2] = patches.labels == 0
+        outline = _table_outline(points, plane, table_patch)
     if outline is None:
         grow = (flags & GROW) != 0
     else:
@@ -173,7 +181,7 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
         seeded[labels[box.crop(seed) & (labels >= 0)]] = True
         objects = box.paste((labels >= 0) & seeded[np.maximum(labels, 0)])
     return Support(plane=plane, noise_k=k, height=height, table_mask=table & ~objects, object_mask=objects,
-                   inliers=held, found_by=found_by)
+                   inliers=held, found_by=found_by, outline=outline)
 
 
 def _hull(xy: np.ndarray) -> np.ndarray:
