@@ -591,23 +591,30 @@ def _tof(m: ToFNoise, r: np.ndarray, normals: np.ndarray, rho: np.ndarray, intr:
 def apply_noise(depth: np.ndarray, normals: np.ndarray, intrinsics: CameraIntrinsics,
                 model: str | NoiseModel, rng: np.random.Generator, *, albedo: np.ndarray | None = None,
                 shadow: np.ndarray | None = None, systematic: SystematicBias | None = None,
-                device: str = "cpu") -> np.ndarray:
+                device: str = "cpu", memo: dict | None = None) -> np.ndarray:
     """What the sensor reports for exact ``depth`` (z, ``H x W``, NaN = no surface).
 
     ``normals`` (``H x W x 3``, camera frame) give incidence angles; ``albedo``
     (``H x W``, 0-1) the surface reflectivity (0.5 where None); ``shadow``
     (``H x W`` bool) marks pixels the second viewpoint of a stereo or
     structured-light model cannot see (from :meth:`Renderer.shadow_mask`);
-    ``systematic`` adds a known range bias; ``device`` runs the ToF kernel.
+    ``systematic`` adds a known range bias; ``device`` runs the ToF kernel. ``memo``
+    (a dict the caller keeps while ``depth``, ``intrinsics`` and ``systematic`` stay the
+    same: a static scene's frames) keeps the exact range with its systematic bias.
     Returns z in metres, NaN where the sensor gives no depth; the point stays
     on the pixel's ray.
     """
     model = noise_model(model)
     depth = np.asarray(depth, dtype=np.float32)
     rays, range_per_z, corner2 = ray_geometry(intrinsics)
-    r = depth * range_per_z
-    if systematic is not None:
-        r = r + systematic.bias(r, corner2).astype(np.float32)
+    r = None if memo is None else memo.get("range")
+    if r is None:
+        r = depth * range_per_z
+        if systematic is not None:
+            r = r + systematic.bias(r, corner2).astype(np.float32)
+        if memo is not None:
+            r.setflags(write=False)
+            memo["range"] = r
     if isinstance(model, NoNoise):
         return (r / range_per_z).astype(np.float32)
     rho = _albedo(albedo, depth.shape)

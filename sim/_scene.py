@@ -318,15 +318,45 @@ def _resolve(camera: str, noise: str | NoiseModel | None, systematic: Systematic
 
 
 def _shade(layout: _Layout, meshes: list[SceneMesh], out, renderer: Renderer, model: NoiseModel,
-           systematic: SystematicBias | None, rng: np.random.Generator, intr: CameraIntrinsics) -> np.ndarray:
-    albedo_of = np.array([m.albedo for m in meshes] + [0.5], dtype=np.float32)
-    albedo = albedo_of[out.mesh_index]
-    offset = needs_shadow(model)
-    shadow = None
-    if offset:
-        shadow = renderer.shadow_mask(meshes, layout.camera_to_world, out.depth, (offset, 0.0, 0.0))
+           systematic: SystematicBias | None, rng: np.random.Generator, intr: CameraIntrinsics,
+           view: _StaticView | None = None) -> np.ndarray:
+    if view is not None and view.albedo is not None:
+        albedo, shadow, measured = view.albedo, view.shadow, view.measured
+    else:
+        albedo_of = np.array([m.albedo for m in meshes] + [0.5], dtype=np.float32)
+        albedo = albedo_of[out.mesh_index]
+        offset = needs_shadow(model)
+        shadow = None
+        if offset:
+            shadow = renderer.shadow_mask(meshes, layout.camera_to_world, out.depth, (offset, 0.0, 0.0))
+        measured = None
+        if view is not None:
+            view.albedo, view.shadow, view.measured = albedo, shadow, {}
+            measured = view.measured
     return apply_noise(out.depth, out.normals, intr, model, rng, albedo=albedo, shadow=shadow, systematic=systematic,
-                       device=renderer.device)
+                       device=renderer.device, memo=measured)
+
+
+class _StaticView:
+    """What a frame of a sequence shares with the last one when the workpiece has not moved
+    (a static cell): the exact render, its albedo and shadow, the systematic range and the
+    seams' visibility are the same; only the sensor's random errors differ. Reusing them
+    cuts a live camera's frame by about a quarter on the CPU, and every frame stays exactly
+    what a fresh render would give."""
+
+    def __init__(self):
+        self.pose: np.ndarray | None = None
+        self.meshes = self.out = self.visibility = None
+        self.albedo = self.shadow = self.measured = None
+
+    def same(self, pose: np.ndarray) -> bool:
+        return self.pose is not None and np.array_equal(self.pose, pose)
+
+    def reset(self, pose: np.ndarray, meshes: list, out) -> None:
+        for a in (out.depth, out.normals, out.labels, out.mesh_index):
+            a.setflags(write=False)   # shared by the frames that follow: nobody may change them
+        self.pose, self.meshes, self.out = pose, meshes, out
+        self.visibility = self.albedo = self.shadow = self.measured = None
 
 
 def _seam_visibility(renderer: Renderer, meshes: list[SceneMesh], camera_to_world: np.ndarray,
@@ -361,14 +391,20 @@ def _seam_visibility(renderer: Renderer, meshes: list[SceneMesh], camera_to_worl
 
 def _truth(layout: _Layout, meshes: list[SceneMesh], renderer: Renderer, t: float, *, family: str, seed: int,
            camera: str, model: NoiseModel, systematic: SystematicBias | None, stamp_ns: int, seq: int,
-           labels_file: str) -> GroundTruth:
+           labels_file: str, view: _StaticView | None = None) -> GroundTruth:
     intr = renderer.intrinsics
     cam = layout.camera_to_world
     world_to_cam = rigid_inverse(cam)
     pose = layout.workpiece_pose(t)
     seams_world = [curve.transformed(pose) for curve in layout.workpiece.seams]
     seams, depths = [], []
-    for w, visible in zip(seams_world, _seam_visibility(renderer, meshes, cam, seams_world, model)):
+    if view is not None and view.visibility is not None:
+        visibility = view.visibility
+    else:
+        visibility = _seam_visibility(renderer, meshes, cam, seams_world, model)
+        if view is not None:
+            view.visibility = visibility
+    for w, visible in zip(seams_world, visibility):
         c = w.transformed(world_to_cam)
         z = c.centerline[:, 2]
         seams.append(SeamTruth(c.centerline, visible, c.torch_dir, c.edge_a, c.edge_b, w.gap_m, w.closed))
@@ -392,13 +428,18 @@ def _params(model: NoiseModel) -> dict:
 
 def _scene(layout: _Layout, renderer: Renderer, t: float, rng: np.random.Generator, *, family: str, seed: int,
            camera: str, model: NoiseModel, systematic: SystematicBias | None, stamp_ns: int, seq: int,
-           labels_file: str) -> SimScene:
+           labels_file: str, view: _StaticView | None = None) -> SimScene:
     intr = renderer.intrinsics
-    meshes = layout.meshes(t)
-    out = renderer.render(meshes, layout.camera_to_world)
-    depth = _shade(layout, meshes, out, renderer, model, systematic, rng, intr)
+    if view is not None and view.same(layout.workpiece_pose(t)):
+        meshes, out = view.meshes, view.out
+    else:
+        meshes = layout.meshes(t)
+        out = renderer.render(meshes, layout.camera_to_world)
+        if view is not None:
+            view.reset(layout.workpiece_pose(t), meshes, out)
+    depth = _shade(layout, meshes, out, renderer, model, systematic, rng, intr, view)
     truth = _truth(layout, meshes, renderer, t, family=family, seed=seed, camera=camera, model=model,
-                   systematic=systematic, stamp_ns=stamp_ns, seq=seq, labels_file=labels_file)
+                   systematic=systematic, stamp_ns=stamp_ns, seq=seq, labels_file=labels_file, view=view)
     frame = Frame(points=depth_to_points(depth, intr), intrinsics=intr, stamp=int(stamp_ns), seq=int(seq),
                   frame_id="camera", meta={"simulated": True, "family": family, "seed": int(seed), "camera": camera,
                                            "noise": model.name})
@@ -470,12 +511,13 @@ def render_sequence(family: str, seed: int = 0, n_frames: int | None = 30, fps: 
                              "path_m": None if duration is None else speed * duration, "duration_s": duration},
                      camera_to_world=camera_to_world, profile=profile)
     i = 0
+    view = _StaticView()
     while n_frames is None or i < n_frames:
         t = i / fps if clock is None else float(clock())
         stamp = int(start_stamp_ns) + int(round(t * 1e9))
         yield _scene(layout, renderer, t, _rng(seed, family, _STREAM_NOISE, i), family=family, seed=seed,
                      camera=cam.name, model=model, systematic=systematic, stamp_ns=stamp, seq=i,
-                     labels_file=f"frame_{i:06d}.labels.png")
+                     labels_file=f"frame_{i:06d}.labels.png", view=view)
         i += 1
 
 

@@ -94,3 +94,21 @@ def test_cli_sequence_writes_one_set_per_frame(tmp_path, capsys):
         truth = load_truth(out / f"frame_{i:06d}.pcd")
         assert truth.seq == i and truth.labels is not None
     assert "2 frames" in capsys.readouterr().out
+
+
+def test_a_frame_is_the_same_whether_or_not_the_workpiece_stood_still_before_it():
+    """A still workpiece's frames share their exact render; a frame must not depend on that.
+    The clocks put frames 1 and 2 of both sequences at the same instant; in the first the
+    workpiece was elsewhere at frame 0."""
+    def seq(times):
+        it = iter(times)
+        return list(render_sequence("paper_curved", seed=5, n_frames=3, fps=10.0, speed_mm_s=40.0,
+                                    angular_speed_deg_s=0.0, clutter=1, clock=lambda: next(it)))
+    moved, still = seq([0.0, 2.0, 2.0]), seq([2.0, 2.0, 2.0])
+    assert not np.array_equal(moved[0].depth_true, moved[1].depth_true, equal_nan=True)
+    for i in (1, 2):
+        np.testing.assert_array_equal(moved[i].frame.points, still[i].frame.points)
+        for a, b in zip(moved[i].truth.seams, still[i].truth.seams):
+            np.testing.assert_array_equal(a.visible, b.visible)
+            np.testing.assert_array_equal(a.centerline, b.centerline)
+    assert not np.array_equal(np.nan_to_num(still[1].frame.points), np.nan_to_num(still[2].frame.points))
