@@ -318,6 +318,72 @@ def _voxels_seq(points: wp.array(dtype=wp.vec3), inv: wp.float64, packed: bool, 
 
 
 @wp.kernel(enable_backward=False)
+def _voxel_ids_seq(key: wp.array(dtype=wp.int64), order: wp.array(dtype=wp.int32),
+                   run_voxel: wp.array(dtype=wp.int32), vox_key: wp.array(dtype=wp.int64),
+                   vox_sum: wp.array(dtype=wp.vec3d), vox_count: wp.array(dtype=wp.int32),
+                   n_vox: wp.array(dtype=wp.int32), n: int):
+    # Packed keys, CPU plan, step 1 of 3: along the sorted runs a new voxel starts where the key
+    # changes; each run learns its voxel with one scattered write (gathering every run's sums in
+    # sorted order, three scattered reads, is what made a shuffled million points slow).
+    v = int(-1)
+    prev = wp.int64(-1)
+    i = int(0)
+    while i < n:
+        k = key[i]
+        if v < 0 or k != prev:
+            v += 1
+            vox_key[v] = k
+            vox_sum[v] = wp.vec3d()
+            vox_count[v] = 0
+            prev = k
+        run_voxel[order[i]] = v
+        i += 1
+    n_vox[0] = v + 1
+
+
+@wp.kernel(enable_backward=False)
+def _voxel_sums_seq(run_voxel: wp.array(dtype=wp.int32), run_sum: wp.array(dtype=wp.vec3d),
+                    run_count: wp.array(dtype=wp.int32), vox_sum: wp.array(dtype=wp.vec3d),
+                    vox_count: wp.array(dtype=wp.int32), n: int):
+    # Step 2: the runs in input order add into their voxel (the voxel arrays are small enough to
+    # stay in cache). The stable sort kept a voxel's runs in input order, so every sum is added
+    # in the same order as before, to the last bit.
+    r = int(0)
+    while r < n:
+        v = run_voxel[r]
+        vox_sum[v] += run_sum[r]
+        vox_count[v] += run_count[r]
+        r += 1
+
+
+@wp.kernel(enable_backward=False)
+def _voxel_out_seq(vox_key: wp.array(dtype=wp.int64), vox_sum: wp.array(dtype=wp.vec3d),
+                   vox_count: wp.array(dtype=wp.int32), n_vox: wp.array(dtype=wp.int32), min_points: int,
+                   lx: wp.int64, ly: wp.int64, lz: wp.int64, sx: wp.int64, sy: wp.int64,
+                   centroids: wp.array(dtype=wp.vec3), counts: wp.array(dtype=wp.int32),
+                   keys: wp.array(dtype=wp.int64), vmap: wp.array(dtype=wp.int32), n_out: wp.array(dtype=wp.int32)):
+    # Step 3: kept voxels (min_points) written in key order; vmap renumbers the runs' voxels.
+    my = (wp.int64(1) << (sx - sy)) - wp.int64(1)
+    mz = (wp.int64(1) << sy) - wp.int64(1)
+    o = int(0)
+    v = int(0)
+    while v < n_vox[0]:
+        c = vox_count[v]
+        vmap[v] = -1
+        if c >= min_points:
+            k = vox_key[v]
+            centroids[o] = _mean(vox_sum[v], c)
+            counts[o] = c
+            keys[3 * o + 0] = (k >> sx) + lx
+            keys[3 * o + 1] = ((k >> sy) & my) + ly
+            keys[3 * o + 2] = (k & mz) + lz
+            vmap[v] = o
+            o += 1
+        v += 1
+    n_out[0] = o
+
+
+@wp.kernel(enable_backward=False)
 def _voxel_flags(points: wp.array(dtype=wp.vec3), inv: wp.float64, packed: bool, key: wp.array(dtype=wp.int64),
                  order: wp.array(dtype=wp.int32), run_first: wp.array(dtype=wp.int32),
                  flag: wp.array(dtype=wp.int32), n: int, chunk: int):
@@ -501,6 +567,19 @@ class _Engine(ChunkedEngine):
             self._launch(_outputs_par, m, [*vox_args, vox_sum, vox_count, vox_first, vox_start, keep, kincl,
                                            centroids, counts, keys, vmap])
             self._launch(_remap_runs, r, [run_voxel, vmap])
+        elif packed:
+            centroids = c.get("centroids", r, wp.vec3)
+            counts = c.get("counts", r, wp.int32)
+            keys = c.get("keys", 3 * r, wp.int64)
+            n_out = c.get("n_out", 1, wp.int32)
+            vox_key, vox_sum = c.get("vox_key", r, wp.int64), c.get("vox_sum", r, wp.vec3d)
+            vox_count, n_vox, vmap = c.get("vox_count", r, wp.int32), c.get("n_vox", 1, wp.int32), c.get("vmap", r, wp.int32)
+            self._single(_voxel_ids_seq, [run_key, run_val, run_voxel, vox_key, vox_sum, vox_count, n_vox, r])
+            self._single(_voxel_sums_seq, [run_voxel, run_sum, run_count, vox_sum, vox_count, r])
+            self._single(_voxel_out_seq, [vox_key, vox_sum, vox_count, n_vox, int(min_points), lx, ly, lz, sx, sy,
+                                          centroids, counts, keys, vmap, n_out])
+            self._launch(_remap_runs, r, [run_voxel, vmap])
+            k = int(n_out.numpy()[0])
         else:
             centroids = c.get("centroids", r, wp.vec3)
             counts = c.get("counts", r, wp.int32)
