@@ -15,7 +15,9 @@ Algorithm (all on the device):
    in pixel order has 2-4 pixels per voxel per row), found with a prefix sum;
    every run sums its points;
 3. runs are sorted by key (stable radix sort) and runs with equal keys are
-   merged into voxels, again with a prefix sum.
+   merged into voxels: on CUDA with a prefix sum; on the CPU by numbering the
+   voxels along the sorted keys and adding the runs into them in input order
+   (the same float64 sums: a voxel's runs stay in input order in a stable sort).
 
 Voxel indices never overflow, unlike PCL's ("Leaf size is too small for the
 input dataset. Integer indices would overflow", which one stray point
