@@ -160,38 +160,43 @@ class Arm:
         return self._solve(position, tool_dir, seed)[0]
 
     def _solve(self, position, tool_dir, seed) -> tuple[list[np.ndarray], str]:
+        # Scalar arithmetic on the vectors' components: the servo loop solves this every
+        # period, and NumPy's per-call overhead on 3-vectors was most of its cost.
         g = self.geometry
-        p = np.asarray(position, dtype=np.float64).reshape(3)
-        d = np.asarray(tool_dir, dtype=np.float64).reshape(3)
-        d = d / np.linalg.norm(d)
+        px, py, pz = (float(v) for v in np.asarray(position, dtype=np.float64).reshape(3))
+        dx, dy, dz = (float(v) for v in np.asarray(tool_dir, dtype=np.float64).reshape(3))
+        dn = math.sqrt(dx * dx + dy * dy + dz * dz)
+        dx, dy, dz = dx / dn, dy / dn, dz / dn
         seed = self.home if seed is None else np.asarray(seed, dtype=np.float64)
-        B = p - g.tip_length * d
-        r_xy = math.hypot(B[0], B[1])
+        seed0, seed4 = float(seed[0]), float(seed[4])
+        bx, by, bz = px - g.tip_length * dx, py - g.tip_length * dy, pz - g.tip_length * dz
+        r_xy = math.hypot(bx, by)
         if r_xy < 1e-9:  # bend point on the waist axis: q1 is free, keep the seed's
-            q1_options = [float(seed[0])]
+            q1_options = [seed0]
         else:
-            q1 = math.atan2(B[1], B[0])
+            q1 = math.atan2(by, bx)
             q1_options = [q1, q1 + math.pi]
         out: list[np.ndarray] = []
         reasons: list[str] = []
+        cb = math.cos(g.bend)
+        reach = g.flange + g.neck
+        L2, L3 = g.upper_arm, g.forearm
         for q1 in q1_options:
-            q1 = _wrap_near(q1, float(seed[0]))
-            e_r = np.array([math.cos(q1), math.sin(q1), 0.0])
-            e_z = np.array([0.0, 0.0, 1.0])
-            A, C = float(d @ e_r), float(d @ e_z)
+            q1 = _wrap_near(q1, seed0)
+            c1, s1 = math.cos(q1), math.sin(q1)
+            A, C = dx * c1 + dy * s1, dz          # the torch axis along e_r and e_z
             R = math.hypot(A, C)
-            cb = math.cos(g.bend)
             if R < cb - 1e-12 or R < 1e-12:
                 reasons.append("torch direction too far out of the arm plane for this wrist")
                 continue
             psi = math.atan2(C, A)
             delta = math.acos(min(1.0, cb / R))
             for phi in {psi + delta, psi - delta} if delta > 1e-12 else {psi}:
-                a, u, v = _flange_frame(e_r, e_z, phi)
-                W = B - (g.flange + g.neck) * a
-                r = float(W @ e_r) - g.shoulder_offset
-                z = float(W[2]) - g.base_height
-                L2, L3 = g.upper_arm, g.forearm
+                cphi, sphi = math.cos(phi), math.sin(phi)
+                # flange axis a = cos(phi) e_r + sin(phi) e_z; wrist centre W = B - reach a
+                wx, wy, wz = bx - reach * cphi * c1, by - reach * cphi * s1, bz - reach * sphi
+                r = wx * c1 + wy * s1 - g.shoulder_offset
+                z = wz - g.base_height
                 D = (r * r + z * z - L2 * L2 - L3 * L3) / (2.0 * L2 * L3)
                 if abs(D) > 1.0 + 1e-12:
                     reasons.append("wrist centre out of reach" if D > 0 else "wrist centre too close to the shoulder")
@@ -201,16 +206,15 @@ class Arm:
                     q2 = math.atan2(z, r) - math.atan2(L3 * math.sin(q3), L2 + L3 * math.cos(q3))
                     q4 = phi - q2 - q3
                     if g.bend > 1e-12:
-                        q5 = math.atan2(float(d @ v), float(d @ u))
+                        # u = -sin(phi) e_r + cos(phi) e_z, v = e_r x e_z
+                        q5 = math.atan2(dx * s1 - dy * c1, -sphi * (dx * c1 + dy * s1) + cphi * dz)
                     else:
-                        q5 = float(seed[4])
-                    q = np.array([q1, _wrap(q2), _wrap(q3), _wrap(q4), q5])
-                    q[4] = _wrap_near(q[4], float(seed[4]))
-                    q = self._into_limits(q)
+                        q5 = seed4
+                    q = self._into_limits_list([q1, _wrap(q2), _wrap(q3), _wrap(q4), _wrap_near(q5, seed4)])
                     if q is None:
                         reasons.append("joint limit")
                         continue
-                    out.append(q)
+                    out.append(np.array(q))
         return out, ("" if out else _first_reason(reasons))
 
     def inverse(self, position, tool_dir, seed=None) -> np.ndarray:
@@ -219,9 +223,23 @@ class Arm:
         sols, reason = self._solve(position, tool_dir, seed_q)
         if not sols:
             raise IKFailure(reason)
+        if len(sols) == 1:
+            return sols[0]
         weights = np.array([1.0, 1.0, 1.0, 0.5, 0.2])  # prefer moving the wrist over the arm
         costs = [float(np.sum(weights * (s - seed_q) ** 2)) for s in sols]
         return sols[int(np.argmin(costs))]
+
+    def _into_limits_list(self, q: list[float]) -> list[float] | None:
+        """:meth:`_into_limits` on a list of floats (the IK's inner loop)."""
+        lo, hi = self.geometry.lower, self.geometry.upper
+        for i in range(5):
+            if q[i] < lo[i] - 1e-9 and q[i] + _TAU <= hi[i] + 1e-9:
+                q[i] += _TAU
+            elif q[i] > hi[i] + 1e-9 and q[i] - _TAU >= lo[i] - 1e-9:
+                q[i] -= _TAU
+            if not (lo[i] - 1e-9 <= q[i] <= hi[i] + 1e-9):
+                return None
+        return q
 
     def _into_limits(self, q: np.ndarray) -> np.ndarray | None:
         """Shift revolute joints by 2 pi where that brings them within limits."""
