@@ -183,19 +183,24 @@ def _arc_length(p: np.ndarray) -> np.ndarray:
 
 def _closest_on_polyline(x: np.ndarray, poly: np.ndarray):
     """For points x (M,3): closest points on the polyline (M,3), unit tangents there (M,3),
-    and whether the closest point is an interior one (M,) (not clamped to an end)."""
+    and whether the closest point is an interior one (M,) (not clamped to an end).
+
+    Every point against every segment, one (M, S) array per coordinate instead of
+    (M, S, 3) temporaries (two 300-point seams took 20-70 ms a shift that way, at every
+    seam the robot receives), with the same arithmetic in the same order: a foot on a
+    shared vertex, where two segments tie, picks the same segment and tangent."""
     a, b = poly[:-1], poly[1:]
     ab = b - a
     L2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
-    u = np.einsum("mij,ij->mi", x[:, None, :] - a[None], ab) / L2
+    rel = [x[:, c, None] - a[None, :, c] for c in range(3)]             # x - a, per coordinate (M, S)
+    u = (rel[0] * ab[:, 0] + rel[1] * ab[:, 1] + rel[2] * ab[:, 2]) / L2
     uc = np.clip(u, 0.0, 1.0)
-    foot = a[None] + uc[..., None] * ab[None]
-    d2 = np.sum((foot - x[:, None, :]) ** 2, axis=2)
+    d2 = sum((a[None, :, c] + uc * ab[:, c] - x[:, c, None]) ** 2 for c in range(3))
     k = np.argmin(d2, axis=1)
     idx = np.arange(len(x))
     tang = ab[k] / np.sqrt(L2[k])[:, None]
     interior = ~(((k == 0) & (u[idx, k] <= 0.0)) | ((k == len(ab) - 1) & (u[idx, k] >= 1.0)))
-    return foot[idx, k], tang, interior
+    return a[k] + uc[idx, k][:, None] * ab[k], tang, interior
 
 
 def seam_shift(prev: np.ndarray, new: np.ndarray, iterations: int = 3) -> np.ndarray:
