@@ -88,12 +88,45 @@ class ChunkedEngine:
         self.device = device
         self.parallel = device != "cpu" if parallel is None else parallel
         self.cache = BufferCache(device)
+        self._recorded: dict[tuple, tuple[Any, list]] = {}
 
     def _launch(self, kernel: Any, n: int, inputs: list, gpu_chunk: int = 1) -> None:
         if n <= 0:
             return
         chunk = chunk_size("cuda" if self.parallel else self.device, n, gpu_chunk)
-        warp().launch(kernel, dim=(n + chunk - 1) // chunk, inputs=[*inputs, int(n), chunk], device=self.device)
+        dim = (n + chunk - 1) // chunk
+        args = [*inputs, int(n), chunk]
+        if self.device != "cpu":
+            warp().launch(kernel, dim=dim, inputs=args, device=self.device)
+            return
+        # On the CPU, Warp's per-launch packing of every argument is most of a small launch's
+        # cost (~85 us for ten arguments on this VM, the kernel itself often less). A recorded
+        # launch per kernel and dim is replayed with only the arguments that changed repacked.
+        key = (kernel, dim)
+        rec = self._recorded.get(key)
+        if rec is None or len(rec[1]) != len(args):
+            cmd = warp().launch(kernel, dim=dim, inputs=args, device=self.device, record_cmd=True)
+            if len(self._recorded) > 512:
+                self._recorded.clear()
+            self._recorded[key] = (cmd, args)
+        else:
+            cmd, last = rec
+            for i, a in enumerate(args):
+                if not _same_argument(a, last[i]):
+                    cmd.set_param_at_index(i, a)
+                    last[i] = a
+        cmd.launch()
+
+
+def _same_argument(a: Any, b: Any) -> bool:
+    """Whether a recorded launch's packed argument ``b`` already stands for ``a``: the same
+    array object (its pointer and shape are fixed), or an equal Python scalar. Anything else
+    (a struct, whose fields may have changed in place; Warp scalar and vector values) is
+    packed again."""
+    kind = type(a)
+    if kind in (int, float, bool):
+        return type(b) is kind and a == b
+    return a is b and kind.__module__.startswith("warp") and hasattr(a, "ptr")
 
 
 def as_points(points: Any, what: str = "points") -> np.ndarray | Any:

@@ -122,3 +122,19 @@ def test_cpu_and_cuda_agree():
     db, ib = nearest_neighbor(small_q, small_t, 0.05, "cuda:0")
     assert (ia == ib).all() and (ia >= 0).any()
     np.testing.assert_allclose(da, db, atol=1e-6)
+
+
+def test_back_to_back_searches_over_new_targets_each_match_brute_force():
+    """A stream reuses one engine: the same query count and launch shape every frame, the grid
+    rebuilt in place over other targets and another radius. Each answer is its own frame's."""
+    rng = np.random.default_rng(11)
+    queries = rng.uniform(-0.1, 0.1, (300, 3)).astype(np.float32)
+    for frame in range(4):
+        targets = rng.uniform(-0.1, 0.1, (2000 + 500 * frame, 3)).astype(np.float32)
+        radius = 0.01 + 0.004 * frame
+        d, idx = nearest_neighbor(queries, targets, radius)
+        dist = np.linalg.norm(queries[:, None, :].astype(np.float64) - targets[None].astype(np.float64), axis=2)
+        best = dist.argmin(axis=1)
+        within = dist[np.arange(len(queries)), best] <= radius
+        np.testing.assert_array_equal(idx >= 0, within)
+        np.testing.assert_allclose(d[within], dist[np.arange(len(queries)), best][within], atol=1e-6)
