@@ -94,8 +94,13 @@ class ChunkedEngine:
         if n <= 0:
             return
         chunk = chunk_size("cuda" if self.parallel else self.device, n, gpu_chunk)
-        dim = (n + chunk - 1) // chunk
-        args = [*inputs, int(n), chunk]
+        self._replay(kernel, (n + chunk - 1) // chunk, [*inputs, int(n), chunk])
+
+    def _launch_single(self, kernel: Any, inputs: list) -> None:
+        """``kernel(*inputs)`` on one thread (a sequential pass, a reset of a few counters)."""
+        self._replay(kernel, 1, list(inputs))
+
+    def _replay(self, kernel: Any, dim: int, args: list) -> None:
         if self.device != "cpu":
             warp().launch(kernel, dim=dim, inputs=args, device=self.device)
             return

@@ -104,10 +104,10 @@ def bounding_box(engine: ChunkedEngine, points: Any, n: int, gpu_chunk: int = 25
     lo = c.get("box.lo", 1, wp.vec3)
     hi = c.get("box.hi", 1, wp.vec3)
     cnt = c.get("box.count", 1, wp.int32)
-    wp.launch(_empty_box, dim=1, inputs=[lo, hi, cnt], device=engine.device)
+    engine._launch_single(_empty_box, [lo, hi, cnt])
     engine._launch(extent_kernel, n, [points, lo, hi, cnt], gpu_chunk=gpu_chunk)
     box = c.get("box", 7, wp.float64)
-    wp.launch(_pack_box, dim=1, inputs=[lo, hi, cnt, box], device=engine.device)
+    engine._launch_single(_pack_box, [lo, hi, cnt, box])
     v = box.numpy()
     count = int(v[6])
     if count == 0:

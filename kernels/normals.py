@@ -455,7 +455,7 @@ class _Engine(ChunkedEngine):
                 src, dst = dst, src
             dist = src
         else:
-            wp.launch(_chamfer_seq, dim=1, inputs=[dist, w, h], device=self.device)
+            self._launch_single(_chamfer_seq, [dist, w, h])
         method = 0 if prm.method == "covariance" else 1
         o_d = wp.vec3d(*(0.5 * (lo_h + hi_h)).tolist())  # centre: keeps second-order sums small
         ii = c.get("integral", (h + 1) * (w + 1) * NCH, wp.float64)
@@ -463,7 +463,7 @@ class _Engine(ChunkedEngine):
             wp.launch(_integral_rows, dim=h, inputs=[p_d, w, h, method, o_d, ii], device=self.device)
             wp.launch(_integral_cols, dim=(w + 1) * NCH, inputs=[w, h, ii], device=self.device)
         else:
-            wp.launch(_integral_seq, dim=1, inputs=[p_d, w, h, method, o_d, ii], device=self.device)
+            self._launch_single(_integral_seq, [p_d, w, h, method, o_d, ii])
         normals = c.get("normals", n, wp.vec3)
         curvature = c.get("curvature", n, wp.float32)
         self._launch(_normals, n, [p_d, dist, ii, w, h, method, float(prm.smoothing_size),

@@ -473,7 +473,7 @@ class _Engine(ChunkedEngine):
             self._launch(_score, count * blocks, [models, valid, k_id, sub_p, sub_n, n_sub, int(use_normals), weight,
                                                   thr, per_thread, scores])
             best = c.get("best", 1 + NCOEF, wp.float64)
-            wp.launch(_best_hypothesis, dim=1, inputs=[models, valid, scores, count, best], device=self.device)
+            self._launch_single(_best_hypothesis, [models, valid, scores, count, best])
             packed = best.numpy()
             if int(packed[0]) > best_score:
                 best_score = int(packed[0])

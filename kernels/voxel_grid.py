@@ -487,7 +487,7 @@ class _Engine(ChunkedEngine):
     """
 
     def _single(self, kernel, inputs: list) -> None:
-        wp.launch(kernel, dim=1, inputs=inputs, device=self.device)
+        self._launch_single(kernel, inputs)
 
     def run(self, points: Any, leaf_size: float, min_points: int) -> VoxelResult:
         c = self.cache
