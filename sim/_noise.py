@@ -333,23 +333,26 @@ def _fatten_edges(z: np.ndarray, px: int, probability: float, rng: np.random.Gen
     return out
 
 
-_TOF_KERNEL = None
+_TOF_KERNELS = None
 
 
-def _tof_kernel():
-    """The ToF model as one Warp kernel, one thread per pixel reading its neighbours.
+def _tof_kernels():
+    """The ToF model as two Warp kernels, one thread per pixel each.
 
-    Inputs: ``rng_img`` measured range before random errors (NaN outside the
-    sensor's range); ``gauss`` N(0, 1) and ``uniform`` 3 x U(0, 1) per pixel
-    (numpy draws them faster than per-thread generators on the CPU); ``sigma``
-    (a, b, c, d) of the range-noise model; ``flying`` (jump, probability, max
-    mix); ``grazing`` (invalid angle, ramp start [rad], ramp dropout);
-    ``dropout`` (everywhere, on black). Multipath: neighbours ``radius`` px
-    away whose surfaces face this one (a concave corner) lengthen the range.
+    ``static``: what the exact scene decides, the same on every frame of a still scene:
+    the range after the short-range multipath of concave corners, the flying-pixel
+    partner (the 4-neighbour whose range differs most, where the jump is one), the
+    albedo, the grazing term of the noise, the dropout probability and whether the
+    incidence is too grazing to measure. ``noisy``: the sensor's random errors on top
+    (inputs ``gauss`` N(0, 1) and ``uniform`` 3 x U(0, 1) per pixel, drawn by numpy
+    faster than per-thread generators on the CPU). The arithmetic is the one-pass
+    model's, in the same order. ``sigma`` (a, b, c, d) of the range-noise model;
+    ``flying`` (jump, probability, max mix); ``grazing`` (invalid angle, ramp start
+    [rad], ramp dropout); ``dropout`` (everywhere, on black).
     """
-    global _TOF_KERNEL
-    if _TOF_KERNEL is not None:
-        return _TOF_KERNEL
+    global _TOF_KERNELS
+    if _TOF_KERNELS is not None:
+        return _TOF_KERNELS
     from weldseam.kernels.device import warp
 
     wp = warp()
@@ -381,17 +384,17 @@ def _tof_kernel():
         return wp.clamp(wp.dot(n, d) * -wp.dot(nq, d), 0.0, 1.0)
 
     @wp.kernel
-    def tof(rng_img: wp.array2d(dtype=float), normals: wp.array2d(dtype=wp.vec3), albedo: wp.array2d(dtype=float),
-            fx: float, fy: float, cx: float, cy: float,
-            sigma: wp.vec4, albedo_ref: float, flying: wp.vec3, grazing: wp.vec3, dropout: wp.vec2,
-            multipath_m: float, radius: int, quantization: float,
-            gauss: wp.array2d(dtype=float), uniform: wp.array2d(dtype=wp.vec3),
-            out: wp.array2d(dtype=float)):
+    def static(rng_img: wp.array2d(dtype=float), normals: wp.array2d(dtype=wp.vec3),
+               albedo: wp.array2d(dtype=float), fx: float, fy: float, cx: float, cy: float,
+               flying: wp.vec3, grazing: wp.vec3, dropout: wp.vec2, multipath_m: float, radius: int,
+               base: wp.array2d(dtype=float), partner: wp.array2d(dtype=float),
+               rho_out: wp.array2d(dtype=float), grazing_out: wp.array2d(dtype=float),
+               drop_out: wp.array2d(dtype=float)):
         v, u = wp.tid()
         h = rng_img.shape[0]
         w = rng_img.shape[1]
         r = rng_img[v, u]
-        out[v, u] = wp.nan
+        base[v, u] = wp.nan
         if not wp.isfinite(r):
             return
         ray = unit_ray(u, v, fx, fy, cx, cy)
@@ -418,9 +421,9 @@ def _tof_kernel():
             concave += facing(p, n, rng_img[vu, u], normals[vu, u], u, vu, fx, fy, cx, cy)
             concave += facing(p, n, rng_img[vd, u], normals[vd, u], u, vd, fx, fy, cx, cy)
             r = r + multipath_m * wp.min(concave * 0.5, 1.0)
-        rand = uniform[v, u]
-        if best[0] > wp.max(flying[0], 0.03 * r) and rand[0] < flying[1]:
-            r = r + rand[1] * flying[2] * (best[1] - r)
+        partner[v, u] = wp.nan
+        if best[0] > wp.max(flying[0], 0.03 * r):
+            partner[v, u] = best[1]
         rho = wp.clamp(albedo[v, u], 0.02, 1.0)
         cos_t = wp.clamp(wp.abs(wp.dot(n, direction)), 0.0, 1.0)
         theta = float(0.0)
@@ -429,23 +432,46 @@ def _tof_kernel():
             theta = wp.acos(cos_t)
             th = wp.min(theta, 1.5533)  # 89 deg
             grazing_term = th * th / ((1.5707963 - th) * (1.5707963 - th))
-        s = sigma[0] + sigma[1] * r + sigma[2] * r * r + sigma[3] * r * wp.sqrt(r) * grazing_term
-        s = wp.max(s, 1.0e-4) * wp.sqrt(albedo_ref / rho)
-        r = r + s * gauss[v, u]
         ramp = wp.clamp((theta - grazing[1]) / wp.max(grazing[0] - grazing[1], 1.0e-6), 0.0, 1.0)
         dark = (1.0 - rho) * (1.0 - rho)
         dark = dark * dark
-        if rand[2] < dropout[0] + dropout[1] * dark * dark + grazing[2] * ramp:
-            return
+        drop = dropout[0] + dropout[1] * dark * dark + grazing[2] * ramp
         if theta > grazing[0]:
+            drop = 2.0  # too grazing to measure: always dropped (uniform draws are below 1)
+        base[v, u] = r
+        rho_out[v, u] = rho
+        grazing_out[v, u] = grazing_term
+        drop_out[v, u] = drop
+
+    @wp.kernel
+    def noisy(base: wp.array2d(dtype=float), partner: wp.array2d(dtype=float), rho_in: wp.array2d(dtype=float),
+              grazing_in: wp.array2d(dtype=float), drop_in: wp.array2d(dtype=float),
+              fx: float, fy: float, cx: float, cy: float, sigma: wp.vec4, albedo_ref: float, flying: wp.vec3,
+              quantization: float, gauss: wp.array2d(dtype=float), uniform: wp.array2d(dtype=wp.vec3),
+              out: wp.array2d(dtype=float)):
+        v, u = wp.tid()
+        r = base[v, u]
+        out[v, u] = wp.nan
+        if not wp.isfinite(r):
             return
-        zz = r / wp.length(ray)
+        rand = uniform[v, u]
+        target = partner[v, u]
+        if wp.isfinite(target) and rand[0] < flying[1]:
+            r = r + rand[1] * flying[2] * (target - r)
+        rho = rho_in[v, u]
+        grazing_term = grazing_in[v, u]
+        s = sigma[0] + sigma[1] * r + sigma[2] * r * r + sigma[3] * r * wp.sqrt(r) * grazing_term
+        s = wp.max(s, 1.0e-4) * wp.sqrt(albedo_ref / rho)
+        r = r + s * gauss[v, u]
+        if rand[2] < drop_in[v, u]:
+            return
+        zz = r / wp.length(unit_ray(u, v, fx, fy, cx, cy))
         if quantization > 0.0:
             zz = wp.round(zz / quantization) * quantization
         out[v, u] = zz
 
-    _TOF_KERNEL = tof
-    return tof
+    _TOF_KERNELS = (static, noisy)
+    return _TOF_KERNELS
 
 
 _MPI_KERNEL = None
@@ -557,31 +583,52 @@ _BUFFERS = _Buffers()
 
 
 def _tof(m: ToFNoise, r: np.ndarray, normals: np.ndarray, rho: np.ndarray, intr: CameraIntrinsics,
-         rng: np.random.Generator, device: str) -> np.ndarray:
+         rng: np.random.Generator, device: str, memo: dict | None = None) -> np.ndarray:
     from weldseam.kernels.device import warp
 
     wp = warp()
     h, w = r.shape
-    r = np.where((r >= m.min_range_m) & (r <= m.max_range_m), r, np.float32(np.nan)).astype(np.float32)
+    static, noisy = _tof_kernels()
+    scene = None if memo is None else memo.get("tof")
+    if scene is None:
+        r = np.where((r >= m.min_range_m) & (r <= m.max_range_m), r, np.float32(np.nan)).astype(np.float32)
+        bufs = [_BUFFERS.upload("range", r, float, device),
+                _BUFFERS.upload("normals", normals.astype(np.float32, copy=False), wp.vec3, device),
+                _BUFFERS.upload("albedo", rho.astype(np.float32), float, device)]
+        if m.mpi_gain > 0:  # the second bounce first: the sensor's random errors act on the mixed return
+            mixed = _BUFFERS.get("mpi", (h, w), float, device)
+            wp.launch(_mpi_kernel(), dim=(h, w), inputs=[
+                *bufs, intr.fx, intr.fy, intr.cx, intr.cy, m.mpi_radius_m, int(m.mpi_samples), 48,
+                m.mpi_gain, 4 * np.pi * m.mpi_frequency_hz / 299792458.0], outputs=[mixed], device=device)
+            bufs[0] = mixed
+        # A still scene's memo keeps its own arrays (``memo["buffers"]``, reused by the next scene
+        # of its sequence): the module's buffers serve every render in the process.
+        own = None if memo is None else memo.setdefault("buffers", {})
+
+        def get(name):
+            if own is None:
+                return _BUFFERS.get(name, (h, w), float, device)
+            arr = own.get(name)
+            if arr is None or arr.shape != (h, w) or str(arr.device) != str(wp.get_device(device)):
+                arr = own[name] = wp.empty((h, w), dtype=float, device=device)
+            return arr
+
+        scene = [get(name) for name in ("tof.base", "tof.partner", "tof.rho", "tof.grazing", "tof.drop")]
+        wp.launch(static, dim=(h, w), inputs=[
+            *bufs, intr.fx, intr.fy, intr.cx, intr.cy,
+            wp.vec3(m.flying_jump_m, m.flying_probability, m.flying_max_mix),
+            wp.vec3(np.deg2rad(m.grazing_invalid_deg), np.deg2rad(m.grazing_dropout_start_deg), m.grazing_dropout),
+            wp.vec2(m.dropout, m.dark_dropout), m.multipath_m, 3], outputs=scene, device=device)
+        if memo is not None:
+            memo["tof"] = scene
     gauss = rng.standard_normal((h, w), dtype=np.float32)
     uniform = rng.random((h, w, 3), dtype=np.float32)
-    bufs = [_BUFFERS.upload("range", r, float, device),
-            _BUFFERS.upload("normals", normals.astype(np.float32, copy=False), wp.vec3, device),
-            _BUFFERS.upload("albedo", rho.astype(np.float32), float, device)]
-    if m.mpi_gain > 0:  # the second bounce first: the sensor's random errors act on the mixed return
-        mixed = _BUFFERS.get("mpi", (h, w), float, device)
-        wp.launch(_mpi_kernel(), dim=(h, w), inputs=[
-            *bufs, intr.fx, intr.fy, intr.cx, intr.cy, m.mpi_radius_m, int(m.mpi_samples), 48,
-            m.mpi_gain, 4 * np.pi * m.mpi_frequency_hz / 299792458.0], outputs=[mixed], device=device)
-        bufs[0] = mixed
     rand = [_BUFFERS.upload("gauss", gauss, float, device), _BUFFERS.upload("uniform", uniform, wp.vec3, device)]
     out = _BUFFERS.get("out", (h, w), float, device)
-    wp.launch(_tof_kernel(), dim=(h, w), inputs=[
-        *bufs, intr.fx, intr.fy, intr.cx, intr.cy,
+    wp.launch(noisy, dim=(h, w), inputs=[
+        *scene, intr.fx, intr.fy, intr.cx, intr.cy,
         wp.vec4(m.sigma_a_m, m.sigma_b, m.sigma_c, m.sigma_angle_m), m.albedo_ref,
-        wp.vec3(m.flying_jump_m, m.flying_probability, m.flying_max_mix),
-        wp.vec3(np.deg2rad(m.grazing_invalid_deg), np.deg2rad(m.grazing_dropout_start_deg), m.grazing_dropout),
-        wp.vec2(m.dropout, m.dark_dropout), m.multipath_m, 3, m.quantization_m, *rand],
+        wp.vec3(m.flying_jump_m, m.flying_probability, m.flying_max_mix), m.quantization_m, *rand],
         outputs=[out], device=device)
     return out.numpy().copy()
 
@@ -599,8 +646,10 @@ def apply_noise(depth: np.ndarray, normals: np.ndarray, intrinsics: CameraIntrin
     (``H x W`` bool) marks pixels the second viewpoint of a stereo or
     structured-light model cannot see (from :meth:`Renderer.shadow_mask`);
     ``systematic`` adds a known range bias; ``device`` runs the ToF kernel. ``memo``
-    (a dict the caller keeps while ``depth``, ``intrinsics`` and ``systematic`` stay the
-    same: a static scene's frames) keeps the exact range with its systematic bias.
+    (a dict the caller keeps while ``depth``, ``normals``, ``albedo``, ``intrinsics``, the
+    model and ``systematic`` stay the same: a still scene's frames) keeps what does not
+    depend on the random draws: the exact range with its systematic bias and the ToF
+    model's per-pixel scene terms (``memo["buffers"]`` may outlive the rest for reuse).
     Returns z in metres, NaN where the sensor gives no depth; the point stays
     on the pixel's ray.
     """
@@ -620,7 +669,7 @@ def apply_noise(depth: np.ndarray, normals: np.ndarray, intrinsics: CameraIntrin
     rho = _albedo(albedo, depth.shape)
     normals = np.asarray(normals, dtype=np.float32)
     if isinstance(model, ToFNoise):
-        return _tof(model, r, normals, rho, intrinsics, rng, device)
+        return _tof(model, r, normals, rho, intrinsics, rng, device, memo)
     cos_t = np.clip(np.abs(np.einsum("hwk,hwk->hw", np.nan_to_num(normals), rays)), 0.0, 1.0)
     theta = np.arccos(cos_t)
     if isinstance(model, (StereoNoise, StructuredLightNoise)):

@@ -331,7 +331,7 @@ def _shade(layout: _Layout, meshes: list[SceneMesh], out, renderer: Renderer, mo
             shadow = renderer.shadow_mask(meshes, layout.camera_to_world, out.depth, (offset, 0.0, 0.0))
         measured = None
         if view is not None:
-            view.albedo, view.shadow, view.measured = albedo, shadow, {}
+            view.albedo, view.shadow = albedo, shadow
             measured = view.measured
     return apply_noise(out.depth, out.normals, intr, model, rng, albedo=albedo, shadow=shadow, systematic=systematic,
                        device=renderer.device, memo=measured)
@@ -347,7 +347,8 @@ class _StaticView:
     def __init__(self):
         self.pose: np.ndarray | None = None
         self.meshes = self.out = self.visibility = None
-        self.albedo = self.shadow = self.measured = None
+        self.albedo = self.shadow = None
+        self.measured: dict = {"buffers": {}}   # apply_noise's memo; its buffers outlive a reset
 
     def same(self, pose: np.ndarray) -> bool:
         return self.pose is not None and np.array_equal(self.pose, pose)
@@ -356,7 +357,8 @@ class _StaticView:
         for a in (out.depth, out.normals, out.labels, out.mesh_index):
             a.setflags(write=False)   # shared by the frames that follow: nobody may change them
         self.pose, self.meshes, self.out = pose, meshes, out
-        self.visibility = self.albedo = self.shadow = self.measured = None
+        self.visibility = self.albedo = self.shadow = None
+        self.measured = {"buffers": self.measured["buffers"]}
 
 
 def _seam_visibility(renderer: Renderer, meshes: list[SceneMesh], camera_to_world: np.ndarray,

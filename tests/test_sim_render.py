@@ -124,6 +124,23 @@ def test_tof_flying_pixels_lie_between_foreground_and_background():
     assert np.all(edge[between])
 
 
+@pytest.mark.parametrize("noise", [ToFNoise(), StereoNoise()], ids=["tof", "stereo"])
+def test_a_kept_scene_memo_gives_what_a_fresh_noise_pass_gives(noise):
+    """A still scene's frames keep the scene's share of the noise model (apply_noise's memo);
+    with the same random draws, a frame from the memo is the frame a fresh pass gives."""
+    meshes, cam = _plate_scene()
+    out = Renderer(SMALL, "cpu").render(meshes, cam)
+    bias = SystematicBias()
+    memo: dict = {}
+    for seed in (5, 6, 7):
+        kept = apply_noise(out.depth, out.normals, SMALL, noise, np.random.default_rng(seed), systematic=bias,
+                           memo=memo)
+        fresh = apply_noise(out.depth, out.normals, SMALL, noise, np.random.default_rng(seed), systematic=bias)
+        np.testing.assert_array_equal(kept, fresh)
+        assert np.isfinite(kept).sum() > 1000
+    assert "range" in memo
+
+
 @pytest.mark.parametrize("device", DEVICES)
 def test_render_scene_on_device(device):
     s = render_scene("tight_plates", seed=2, noise="none", device=device, clutter=0)
