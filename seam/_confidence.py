@@ -285,11 +285,14 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     step = float(terms.get("step_m", np.nan))
     flat = _ramp(angle, *FLAT_RAMP)
     behind = _ramp(float(terms.get("groove_sigma", np.nan)), g.min_groove_sigma, 2.0 * g.min_groove_sigma)
-    lap_step = _ramp(step, g.min_step, 2.0 * g.min_step) * float(step <= g.max_step)
     # The far band (8-16 px) confirms flush sides where it is seen; unseen, the near band decides.
     # A near band not seen (NaN) is no evidence of flush sides.
     step_far = float(terms.get("step_far_m", np.nan))
     far = step if not np.isfinite(step_far) else max(step, step_far)
+    # A lap's step lies between two plates, so it is as high 8-16 px from the line as 2-8 px
+    # from it; a step in the near band only is a slope or an edge beside the line, not a lap.
+    lap_height = step if not np.isfinite(step_far) else min(step, step_far)
+    lap_step = _ramp(lap_height, g.min_step, 2.0 * g.min_step) * float(step <= g.max_step)
     flush = _ramp(far, 0.35 * g.min_step, 0.15 * g.min_step)
     scores["behind"] = behind
     # The corner test needs the side planes (only measured with the groove marks and the camera):
@@ -297,7 +300,12 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     corner = 1.0 if "corner_px" not in terms else _ramp(float(terms["corner_px"]), g.max_corner_px,
                                                         0.5 * g.max_corner_px)
     scores["corner"] = corner
-    keys = {"fillet": scores["side_angle"] * behind * corner * scores["residual_px"],
+    # A crease's marks spread over a band around it (multipath in the corner, depth noise): its
+    # key asks their robust spread (``spread_px``, on the ``residual_px`` ramp) where measured, its
+    # place being tested by the corner; a groove's or a step's marks must hug the line (RMS).
+    spread = _ramp(float(terms.get("spread_px", terms.get("residual_px", np.nan))), *CONTACT_RAMPS["residual_px"])
+    scores["spread_px"] = spread
+    keys = {"fillet": scores["side_angle"] * behind * corner * spread,
             "lap": flat * lap_step * behind * scores["residual_px"],
             "butt": flat * flush * behind * scores["residual_px"]}
     joint = max(keys, key=keys.get)

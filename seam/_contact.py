@@ -23,7 +23,7 @@ import numpy as np
 
 from weldseam.cloud.pixels import erode
 from weldseam.kernels import nearest_neighbor, radius_count
-from weldseam.seam._groove import GrooveMarks, groove_strength, trim_ends
+from weldseam.seam._groove import MAD_TO_SIGMA, GrooveMarks, groove_strength, trim_ends
 from weldseam.seam._path import fit_path
 
 MIN_MARKED = 0.6     # fraction of the curve's length with marks within 3 px
@@ -321,6 +321,11 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
             dm, _ = nearest_neighbor(marks, path, 6.0 * z / focal, device=device)
             near = np.isfinite(dm)
             residual_px = float(np.sqrt(np.mean(dm[near] ** 2)) / (z / focal)) if near.any() else np.inf
+            # The same spread, robustly (px): 1.4826 x the marks' median distance, a Gaussian band's
+            # sigma as the RMS is, but not pulled past the band's width by the few marks of noise
+            # within 6 px. A crease's marks spread over a band around it (depth noise, multipath in
+            # the corner); its place is tested by the side planes meeting there (``corner_px``).
+            spread_px = (float(MAD_TO_SIGMA * np.median(dm[near])) / (z / focal)) if near.any() else np.inf
             angle, step = _two_surfaces(obj_points, obj_normals, path,
                                         z / focal, device)
             # Flush sides must stay flush farther out: a line beside a lap's step has its near
@@ -331,7 +336,7 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
                      "marked": marked,
                      "marks_per_pixel": len(marks) * (z / focal) / extent, "balance": balance,
                      "crease_fraction": crease_fraction, "near_fraction": float(near.mean()),
-                     "residual_px": residual_px, "length_px": length / (z / focal),
+                     "residual_px": residual_px, "spread_px": spread_px, "length_px": length / (z / focal),
                      # A line is placed to its pixel (RMS f / sqrt(3)) and the depth noise at its
                      # range, at best: over the weld's tolerance (see _confidence, expected_error).
                      "expected_error": float(np.hypot(noise_k * z * z, (z / focal) / np.sqrt(3.0)))
