@@ -2,7 +2,7 @@
 else with confidence now say ``no_seam`` (issue 13), and the confidence falls with the depth
 error the frame itself says to expect.
 
-The scenes are development seeds (810000-), not the held-out 730000- set the README reports."""
+The scenes are development seeds (810000-, 740000-), not the held-out 730000- set the README reports."""
 
 from __future__ import annotations
 
@@ -44,6 +44,14 @@ def test_a_bridged_wide_gap_is_no_fillet():
     assert not (result.ok and rms > 5.0), f"confident wrong seam, path RMS {rms:.1f} mm"
     if not result.ok:
         assert result.reason
+
+
+def test_a_step_beside_the_line_only_is_no_lap():
+    # Main's pipeline welded 7.3 mm off this lap's seam with confidence 0.71 (Kinect v2): a line
+    # with a 4.3 mm step 2-8 px from it but none 8-16 px out (0.9 mm). A lap's step lies between
+    # two plates and holds in both bands.
+    _, result, rms = _run("lap", 740005, "kinect_v2")
+    assert not (result.ok and rms > 5.0), f"confident wrong seam, path RMS {rms:.1f} mm"
 
 
 def test_the_confidence_falls_with_the_frames_depth_noise_and_the_tolerance(monkeypatch):

@@ -66,3 +66,34 @@ def test_a_plain_plate_gets_no_seam(extractor):
         result = extractor(_plate_frame(seed))
         assert result.status == "no_seam", (seed, result.joint, result.confidence, result.length_m)
         assert result.to_json()["path"] == []
+
+
+def test_a_t_joint_whose_corner_marks_spread_gets_its_seam_within_2_mm():
+    """Wide profile, Kinect v2 (development seed): the crease's marks spread over a band of
+    pixels below the corner (multipath), their RMS about the line is 2.2 px, and the seam was
+    refused although the side planes meet on it; their robust spread (1.3 px) is a band's."""
+    from weldseam.seam import score_seam
+    from weldseam.sim import render_scene
+
+    scene = render_scene("fillet", seed=740002, camera="kinect_v2", profile="wide")
+    result = SeamExtractor(device="cpu")(scene.frame)
+    assert result.ok and result.joint == "fillet", result.reason
+    focal = 0.5 * (scene.frame.intrinsics.fx + scene.frame.intrinsics.fy)
+    assert score_seam(result.seam_points, result.path, scene.truth, focal).path_rms_mm <= 2.0
+
+
+def test_crease_and_lap_keys():
+    from weldseam.seam._confidence import contact_confidence
+
+    crease = {"side_angle": 87.0, "groove_sigma": 12.0, "corner_px": 0.9, "residual_px": 2.2, "spread_px": 1.3,
+              "marked": 0.99, "marks_per_pixel": 1.3, "balance": 0.49, "step_m": 0.01, "step_far_m": 0.03}
+    conf, scores, joint = contact_confidence(crease)
+    assert joint == "fillet" and conf >= 0.4, scores
+    # Marks scattered about the line are no crease, however the planes bend.
+    assert contact_confidence(crease | {"spread_px": 2.2})[0] == 0.0
+    lap = {"side_angle": 9.0, "groove_sigma": 9.7, "residual_px": 1.2, "marked": 1.0, "marks_per_pixel": 1.0,
+           "balance": 0.48, "step_m": 0.007, "step_far_m": 0.008}
+    conf, _, joint = contact_confidence(lap)
+    assert joint == "lap" and conf >= 0.4
+    # A step in the near band only (none 8-16 px out) is an edge beside the line, not a lap.
+    assert contact_confidence(lap | {"step_far_m": 0.0009})[0] < 0.4
