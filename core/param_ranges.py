@@ -44,6 +44,8 @@ SEAM_RANGES: dict[str, tuple[float, float, bool]] = {
     "groove.min_step": (0.0005, 0.05, False),
     "groove.max_step": (0.002, 0.2, False),
     "groove.max_corner_px": (0.5, 100.0, False),
+    "groove.foot_reach": (1, 30, False),
+    "groove.max_foot_offset": (0.25, 20.0, False),
     "normals.smoothing_size": (1.0, 50.0, True),
     "normals.max_depth_change_factor": (0.001, 1.0, False),
     "edges.hc_canny_low": (0.01, 10.0, False),

@@ -308,10 +308,22 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     keys = {"fillet": scores["side_angle"] * behind * corner * spread,
             "lap": flat * lap_step * behind * scores["residual_px"],
             "butt": flat * flush * behind * scores["residual_px"]}
+    evidence = ("marked", "marks_per_pixel", "balance")
+    if "foot_offset_px" in terms:
+        # The foot of a surface standing on the plane (``_groove.foot_marks``): it stands a plate's
+        # step at least above the plane, rises from it where the plane ends (its nearest point
+        # dropped onto the plane lands on the plane's last pixel) and the marks hug the line. A
+        # foot divides nothing of the plane (a lap's lower plate ends under the upper one).
+        foot_step = _ramp(float(terms.get("foot_height_m", np.nan)), g.min_step, 2.0 * g.min_step)
+        on_foot = _ramp(float(terms["foot_offset_px"]), g.max_foot_offset, 0.5 * g.max_foot_offset)
+        scores["foot_step"], scores["foot_offset"] = foot_step, on_foot
+        height = float(terms.get("foot_height_m", 0.0))
+        keys = {("fillet" if height > g.max_step else "lap"): foot_step * on_foot * spread}
+        evidence = ("marked", "marks_per_pixel")
     joint = max(keys, key=keys.get)
     key = keys[joint]
     scores["key"] = key
-    rest = np.array([scores[k] for k in ("marked", "marks_per_pixel", "balance")])
+    rest = np.array([scores[k] for k in evidence])
     # Not measured (a caller without a noise model): no cost.
     precise = _ramp(float(terms.get("expected_error", 0.0)), 1.0, 0.5)
     scores["expected_error"] = precise

@@ -23,7 +23,8 @@ import numpy as np
 
 from weldseam.cloud.pixels import erode
 from weldseam.kernels import nearest_neighbor, radius_count
-from weldseam.seam._groove import MAD_TO_SIGMA, GrooveMarks, groove_strength, trim_ends
+from weldseam.seam._groove import MAD_TO_SIGMA, FootMarks, GrooveMarks, foot_marks, groove_strength, trim_ends
+from weldseam.seam._confidence import contact_confidence
 from weldseam.seam._path import fit_path
 
 MIN_MARKED = 0.6     # fraction of the curve's length with marks within 3 px
@@ -254,10 +255,58 @@ class ContactLine:
     terms: dict | None = None  # evidence: marked, marks_per_pixel, balance, crease_fraction, residual_px
 
 
+def _foot_line(foot: FootMarks, obj: np.ndarray, noise_k: float, params, device: str | None,
+               why: list) -> ContactLine | None:
+    """The seam along the foot of a surface standing on the workpiece's plane (``foot_marks``):
+    a principal curve through the standing surface's nearest points dropped onto the plane (the
+    foot itself, however many of the plane's pixels before it were lost), the longest of the
+    three longest lines that passes."""
+    fp = foot.footprint
+    best = None
+    for sel in foot.lines[:3]:
+        if len(sel) < 10:
+            why.append("foot line: fewer than 10 marks")
+            continue
+        marks = foot.partner[sel]
+        path, _ = fit_path(marks, params, device)
+        if len(path) < 2:
+            why.append("foot line: no curve through the marks")
+            continue
+        length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+        d, _ = nearest_neighbor(path, marks, 3.0 * fp, device=device)
+        marked = float(np.isfinite(d).mean())
+        extent = float(np.linalg.norm(path[-1] - path[0]))
+        if length < params.interface.min_seam_length or extent < params.interface.min_seam_length:
+            why.append("foot line: too short")
+            continue
+        dm, _ = nearest_neighbor(marks, path, 6.0 * fp, device=device)
+        near = np.isfinite(dm)
+        spread_px = float(MAD_TO_SIGMA * np.median(dm[near])) / fp if near.any() else np.inf
+        z = float(np.median(path[:, 2]))
+        height = float(np.median(foot.height[sel]))
+        # The plane's last pixels reach the foot: their distance across to the dropped line.
+        db, _ = nearest_neighbor(foot.base[sel], path, 30.0 * fp, device=device)
+        offset_px = float(np.median(np.where(np.isfinite(db), db, 30.0 * fp))) / fp
+        terms = {"foot_offset_px": offset_px, "foot_height_m": height,
+                 "marked": marked, "marks_per_pixel": len(sel) * fp / extent, "spread_px": spread_px,
+                 "residual_px": spread_px, "length_px": length / fp,
+                 "expected_error": float(np.hypot(noise_k * z * z, fp / np.sqrt(3.0)))
+                 / params.confidence.path_tolerance}
+        kind = "fillet" if height > params.groove.max_step else "lap"
+        line = ContactLine(path=path, marks=marks, kind=kind, pixels=obj, terms=terms)
+        if offset_px <= params.groove.max_foot_offset:
+            return line
+        # The plane ends short of this line's foot (an occluded side): the next line may be the seen one.
+        why.append("foot line: the plane ends short of the foot")
+        if best is None or offset_px < best.terms["foot_offset_px"]:
+            best = line
+    return best
+
+
 def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, concave: np.ndarray,
                  normals: np.ndarray, noise_k: float, focal: float, params, device: str | None,
                  groove: GrooveMarks | None = None, camera: tuple[float, float, float, float] | None = None,
-                 why: list | None = None) -> ContactLine | None:
+                 why: list | None = None, valid: np.ndarray | None = None) -> ContactLine | None:
     """The contact line on the workpiece object ``obj`` (its flat pixel indices, from
     :func:`workpiece_object`; None: there is none); ``groove`` adds its marks and the groove
     evidence (``camera``: fx, fy, cx, cy of the crop's pixels)."""
@@ -370,4 +419,14 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
             best = (score, ContactLine(path=path, marks=marks, kind=kind, pixels=obj, terms=terms))
             if linked:
                 break  # the candidates come strongest first: the first that passes is the seam
-    return None if best is None else best[1]
+    found = None if best is None else best[1]
+    sure = 0.0 if found is None else contact_confidence(found.terms or {}, params)[0]
+    if sure < params.confidence.min_confidence and valid is not None and groove is not None:
+        # No line of marks passed, or none is sure: the joint's face may be seen at grazing
+        # incidence, leaving a strip of nothing between the plane and the surface standing on it
+        # (``foot_marks``); the surer of the two lines is the seam.
+        foot = foot_marks(points, mask, valid, focal, params)
+        line = _foot_line(foot, obj, noise_k, params, device, why) if foot is not None else None
+        if line is not None and (found is None or contact_confidence(line.terms, params)[0] > sure):
+            return line
+    return found

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from weldseam.cloud.pixels import erode
+from weldseam.cloud.pixels import dilate, erode
 from weldseam.kernels.line_filter import LineFilterParams, line_means
 from weldseam.kernels.local_fit import LocalFitParams, local_plane_residual
 
@@ -236,3 +236,117 @@ def groove_strength(gm: GrooveMarks, path_px: np.ndarray, flank_px: float = 4.0)
         return 0.0
     diff = centre[ok] - flank[ok]
     return float(np.mean(diff) * np.sqrt(ok.sum()) / max(float(np.std(diff)), 0.5))
+
+
+@dataclass
+class FootMarks:
+    """The foot of a surface standing on the workpiece's plane (``foot_marks``)."""
+
+    lines: list              # per line, indices into ``pixels`` / ``partner``, strongest (longest) first
+    pixels: np.ndarray       # (m,) flat crop indices of the plane's last pixels before the standing surface
+    partner: np.ndarray      # (m, 3) the standing surface's nearest point, dropped onto the plane
+    height: np.ndarray       # (m,) m, how far above the plane that point stands
+    base: np.ndarray         # (m, 3) the plane's last pixels' points
+    plane: tuple             # (centroid, unit normal towards the camera) of the workpiece's plane
+    sigma: float             # m, the plane's robust residual spread
+    footprint: float         # m per pixel at the workpiece
+
+
+def _box_mean(a: np.ndarray, r: int) -> np.ndarray:
+    """Mean of ``a (H, W)`` over a (2r+1)^2 window (edge-padded), by integral image."""
+    p = np.pad(a, r + 1, mode="edge").cumsum(0).cumsum(1)
+    k = 2 * r + 1
+    s = p[k:, k:] - p[:-k, k:] - p[k:, :-k] + p[:-k, :-k]
+    return s[:a.shape[0], :a.shape[1]] / (k * k)
+
+
+def foot_marks(points: np.ndarray, obj_mask: np.ndarray, valid: np.ndarray, focal: float, params
+               ) -> FootMarks | None:
+    """Where a surface stands on the workpiece's plane: the plane's last pixels before it.
+
+    A T joint's web or a lap's upper plate seen at a slant shows its face at grazing incidence:
+    the face's pixels drop out or lie so far apart that they form an object of their own, and the
+    crease between it and the plane leaves no marks (no pixel there has neighbours on both
+    surfaces). What is seen is the plane ending, and past a strip of at most ``groove.foot_reach``
+    px of nothing, a surface standing at least ``groove.min_step`` above the plane. Dropped along
+    the plane's normal, that surface's nearest point lands on its foot: the joint. Each of the
+    plane's last pixels with a standing surface within reach across its edge gets the nearest
+    (in 3-D, dropped) of those; they are linked into lines as the groove marks are (``_lines``).
+    Whether the plane reaches the foot (``groove.max_foot_offset``) is judged per line by the
+    contact stage: a surface seen *in front of* the plane, occluding it, lands its own height times
+    the cotangent of the view's elevation short of the plane's last pixels, across the line (along
+    it, the image's slant moves a standing point's foot by as much). None when the workpiece is not
+    mostly one plane."""
+    g = params.groove
+    flat_mask = obj_mask.reshape(-1)
+    if flat_mask.sum() < 200:
+        return None
+    flat = points.reshape(-1, 3)
+    from weldseam.seam._contact import _robust_plane  # the contact stage's robust plane fit
+
+    sample = flat[np.flatnonzero(flat_mask)[::4]].astype(np.float64)
+    c, n = _robust_plane(sample)
+    n = n if n @ c < 0 else -n  # towards the camera (at the origin)
+    r = np.abs((sample - c) @ n)
+    sigma = MAD_TO_SIGMA * float(np.median(r))
+    tol = max(3.0 * sigma, 0.25 * g.min_step)
+    if float((r <= tol).mean()) < 0.5:
+        return None
+    h, w = obj_mask.shape
+    z_obj = float(np.median(sample[:, 2]))
+    footprint = z_obj / focal
+    fin = valid & np.isfinite(points[..., 2])
+    height = np.full((h, w), np.nan)
+    height[fin] = (points[fin].astype(np.float64) - c) @ n
+    on_plane = obj_mask & (np.abs(np.nan_to_num(height, nan=np.inf)) <= tol)
+    # Standing: clear of the plane's own noise (twice its inlier band) and a plate's step at least.
+    standing = fin & (np.nan_to_num(height, nan=-np.inf) >= max(g.min_step, 2.0 * tol))
+    if not standing.any():
+        return None
+    # The boundary's direction from the standing mask's blurred gradient (a few degrees, not the
+    # 45 of the search directions).
+    blur = _box_mean(standing.astype(np.float64), 3)
+    gy, gx = np.gradient(blur)
+    reach = int(g.foot_reach)
+    best_off = np.full((h, w), np.inf)
+    best_q = np.full((h, w), -1, dtype=np.int64)
+    ys, xs = np.nonzero(on_plane & ~erode(on_plane, 1) & dilate(standing, reach))
+    # A pixel stops the search when it is the plane again or lies behind it (the table, the floor
+    # seen past the plane's edge); pixels between the plane and a standing surface's threshold (a
+    # face's lowest pixels, a mixed return) are passed over.
+    stop = on_plane | (fin & (np.nan_to_num(height, nan=np.inf) < -tol))
+    gn = np.hypot(gx[ys, xs], gy[ys, xs])
+    ux, uy = gx[ys, xs] / np.maximum(gn, 1e-12), gy[ys, xs] / np.maximum(gn, 1e-12)
+    for dy, dx in ((0, 1), (1, 0), (0, -1), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1)):
+        # Only across the boundary, towards the standing surface (within 45 degrees of the way
+        # it lies): along the boundary a search finds the surface farther along the foot.
+        toward = (dx * ux + dy * uy) / np.hypot(dx, dy) >= np.cos(np.pi / 4) - 1e-9
+        open_ = toward.copy()
+        for k in range(1, reach + 1):
+            qy, qx = ys + k * dy, xs + k * dx
+            inside = (qy >= 0) & (qy < h) & (qx >= 0) & (qx < w)
+            qyc, qxc = np.clip(qy, 0, h - 1), np.clip(qx, 0, w - 1)
+            seen = inside & (stop[qyc, qxc] | standing[qyc, qxc])
+            hit = open_ & inside & standing[qyc, qxc]
+            if hit.any():
+                q = flat[qyc[hit] * w + qxc[hit]].astype(np.float64)
+                drop = q - ((q - c) @ n)[:, None] * n
+                off = np.linalg.norm(drop - flat[ys[hit] * w + xs[hit]], axis=1)
+                better = off < best_off[ys[hit], xs[hit]]
+                yy, xx = ys[hit][better], xs[hit][better]
+                best_off[yy, xx] = off[better]
+                best_q[yy, xx] = (qyc[hit] * w + qxc[hit])[better]
+            open_ &= ~seen  # the first valid pixel along the direction decides
+    foot = best_q >= 0
+    if foot.sum() < 10:
+        return None
+    ang = np.arctan2(gy, gx) + 0.5 * np.pi  # along the boundary
+    lines_local = _lines(foot, ang, np.ones((h, w)), max(3, int(round(g.line_half_length / footprint)) // 2))
+    fy, fx = np.nonzero(foot)
+    pix = fy * w + fx
+    order = np.full(h * w, -1, dtype=np.int64)
+    order[pix] = np.arange(len(pix))
+    q = flat[best_q[fy, fx]].astype(np.float64)
+    hq = (q - c) @ n
+    return FootMarks(lines=[order[f] for f in lines_local], pixels=pix, partner=q - hq[:, None] * n,
+                     height=hq, base=flat[pix].astype(np.float64), plane=(c, n), sigma=sigma, footprint=footprint)

@@ -169,6 +169,15 @@ class GrooveStage:
     full evidence at twice this."""
     max_step: float = 0.030
     """Steps higher than this (m) are not a lap of plates (a box on a box)."""
+    foot_reach: int = 6
+    """Pixels of nothing (dropouts, flying pixels removed) a workpiece plane's last pixel may be
+    from a surface standing on it for the two to meet at a foot (``_groove.foot_marks``): a T
+    joint's web or a lap's edge seen at grazing incidence has no valid pixels on its face."""
+    max_foot_offset: float = 2.0
+    """A standing surface's nearest point, dropped onto the workpiece plane, lands within this many
+    pixels (3-D, on the plane) of the plane's last pixel at a foot: the surface rises from the
+    plane there. A surface in front of the plane (occluding it) lands its height times the
+    cotangent of the view's elevation short of it. Full foot evidence within half of this."""
     max_corner_px: float = 6.0
     """A crease (T or corner fillet) lies where the planes of the surfaces either side meet: a
     contact line farther than this (px, median) from their corner line (or, for side planes

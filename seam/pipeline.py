@@ -184,14 +184,14 @@ class SeamExtractor:
             if not contact_ok:
                 return fail(work.reason or "one part only")
             return self._contact(points, work, normals, support.noise_k, focal, timer, meta, dbg, fail,
-                                 camera)
+                                 camera, valid)
         result = self._interface(work, normals, focal, timer, meta, dbg, fail, points, valid, support.noise_k)
         if result.ok or not contact_ok:
             return result
         # Two parts that are no joint (a stereo shadow splits a T joint's plates, an occluding
         # edge a lap's): the joint may still be a line on the workpiece object.
         contact = self._contact(points, work, normals, support.noise_k, focal, timer, meta, dict(dbg), fail,
-                                camera)
+                                camera, valid)
         if contact.ok and not self._beside(contact.path, result.debug or {}):
             # The two parts face each other across a gap the gap method was sure of and could not
             # place within the tolerance: that gap is the joint, and a line elsewhere does not
@@ -306,7 +306,8 @@ class SeamExtractor:
                           confidence=confidence, timings_ms=timer.total(), debug=dbg, **meta)
 
     # -- one object holding both halves ------------------------------------------------------
-    def _contact(self, points, work, normals, noise_k, focal, timer, meta, dbg, fail, camera=None) -> SeamResult:
+    def _contact(self, points, work, normals, noise_k, focal, timer, meta, dbg, fail, camera=None,
+                 valid=None) -> SeamResult:
         p = self.params
         # The marks of a joint without a visible gap, on the workpiece object only.
         groove = None
@@ -320,7 +321,7 @@ class SeamExtractor:
         timer.lap("groove")
         why: list[str] = []
         line = find_contact(points, obj, work.jumps, work.concave, normals, noise_k, focal, p,
-                            self.device, groove=groove, camera=camera, why=why)
+                            self.device, groove=groove, camera=camera, why=why, valid=valid)
         timer.lap("contact")
         if line is None:
             return fail("; ".join([work.reason or "one part only", *why[:1]]))
