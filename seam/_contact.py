@@ -259,15 +259,21 @@ def _foot_line(foot: FootMarks, obj: np.ndarray, noise_k: float, params, device:
                why: list) -> ContactLine | None:
     """The seam along the foot of a surface standing on the workpiece's plane (``foot_marks``):
     a principal curve through the standing surface's nearest points dropped onto the plane (the
-    foot itself, however many of the plane's pixels before it were lost), the longest of the
-    three longest lines that passes."""
+    foot itself, however many of the plane's pixels before it were lost), of the first of the
+    three longest lines whose plane pixels reach the foot."""
     fp = foot.footprint
-    best = None
     for sel in foot.lines[:3]:
         if len(sel) < 10:
             why.append("foot line: fewer than 10 marks")
             continue
         marks = foot.partner[sel]
+        # The plane's last pixels reach the foot: their distance across to the dropped points
+        # (about one per pixel along the line). An occluded side ends short of it.
+        db, _ = nearest_neighbor(foot.base[sel], marks, 30.0 * fp, device=device)
+        offset_px = float(np.median(np.where(np.isfinite(db), db, 30.0 * fp))) / fp
+        if offset_px > params.groove.max_foot_offset:
+            why.append("foot line: the plane ends short of the foot")
+            continue
         path, _ = fit_path(marks, params, device)
         if len(path) < 2:
             why.append("foot line: no curve through the marks")
@@ -284,23 +290,14 @@ def _foot_line(foot: FootMarks, obj: np.ndarray, noise_k: float, params, device:
         spread_px = float(MAD_TO_SIGMA * np.median(dm[near])) / fp if near.any() else np.inf
         z = float(np.median(path[:, 2]))
         height = float(np.median(foot.height[sel]))
-        # The plane's last pixels reach the foot: their distance across to the dropped line.
-        db, _ = nearest_neighbor(foot.base[sel], path, 30.0 * fp, device=device)
-        offset_px = float(np.median(np.where(np.isfinite(db), db, 30.0 * fp))) / fp
         terms = {"foot_offset_px": offset_px, "foot_height_m": height,
                  "marked": marked, "marks_per_pixel": len(sel) * fp / extent, "spread_px": spread_px,
                  "residual_px": spread_px, "length_px": length / fp,
                  "expected_error": float(np.hypot(noise_k * z * z, fp / np.sqrt(3.0)))
                  / params.confidence.path_tolerance}
         kind = "fillet" if height > params.groove.max_step else "lap"
-        line = ContactLine(path=path, marks=marks, kind=kind, pixels=obj, terms=terms)
-        if offset_px <= params.groove.max_foot_offset:
-            return line
-        # The plane ends short of this line's foot (an occluded side): the next line may be the seen one.
-        why.append("foot line: the plane ends short of the foot")
-        if best is None or offset_px < best.terms["foot_offset_px"]:
-            best = line
-    return best
+        return ContactLine(path=path, marks=marks, kind=kind, pixels=obj, terms=terms)
+    return None
 
 
 def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, concave: np.ndarray,

@@ -278,13 +278,17 @@ def foot_marks(points: np.ndarray, obj_mask: np.ndarray, valid: np.ndarray, foca
     it, the image's slant moves a standing point's foot by as much). None when the workpiece is not
     mostly one plane."""
     g = params.groove
-    flat_mask = obj_mask.reshape(-1)
-    if flat_mask.sum() < 200:
+    if obj_mask.sum() < 200:
         return None
+    # Everything below happens on the object's own rectangle (plus the search's reach).
+    h0, w0 = obj_mask.shape
+    sy, sx = _box(obj_mask, int(g.foot_reach) + 4)
+    points, obj_mask, valid = points[sy, sx], obj_mask[sy, sx], valid[sy, sx]
+    flat_mask = obj_mask.reshape(-1)
     flat = points.reshape(-1, 3)
     from weldseam.seam._contact import _robust_plane  # the contact stage's robust plane fit
 
-    sample = flat[np.flatnonzero(flat_mask)[::4]].astype(np.float64)
+    sample = flat[np.flatnonzero(flat_mask)[::8]].astype(np.float64)  # a plane to a fraction of a mm
     c, n = _robust_plane(sample)
     n = n if n @ c < 0 else -n  # towards the camera (at the origin)
     r = np.abs((sample - c) @ n)
@@ -340,13 +344,14 @@ def foot_marks(points: np.ndarray, obj_mask: np.ndarray, valid: np.ndarray, foca
     foot = best_q >= 0
     if foot.sum() < 10:
         return None
+    fy, fx = np.nonzero(foot)
     ang = np.arctan2(gy, gx) + 0.5 * np.pi  # along the boundary
     lines_local = _lines(foot, ang, np.ones((h, w)), max(3, int(round(g.line_half_length / footprint)) // 2))
-    fy, fx = np.nonzero(foot)
     pix = fy * w + fx
     order = np.full(h * w, -1, dtype=np.int64)
     order[pix] = np.arange(len(pix))
     q = flat[best_q[fy, fx]].astype(np.float64)
     hq = (q - c) @ n
-    return FootMarks(lines=[order[f] for f in lines_local], pixels=pix, partner=q - hq[:, None] * n,
-                     height=hq, base=flat[pix].astype(np.float64), plane=(c, n), sigma=sigma, footprint=footprint)
+    return FootMarks(lines=[order[f] for f in lines_local], pixels=(fy + sy.start) * w0 + (fx + sx.start),
+                     partner=q - hq[:, None] * n, height=hq, base=flat[pix].astype(np.float64), plane=(c, n),
+                     sigma=sigma, footprint=footprint)

@@ -97,3 +97,33 @@ def test_crease_and_lap_keys():
     assert joint == "lap" and conf >= 0.4
     # A step in the near band only (none 8-16 px out) is an edge beside the line, not a lap.
     assert contact_confidence(lap | {"step_far_m": 0.0009})[0] < 0.4
+
+
+def test_a_t_joint_whose_web_face_is_seen_at_grazing_incidence_gets_its_seam_on_the_foot():
+    """Wide profile, Kinect v2 (development seed): the web's face drops out at grazing incidence,
+    the web is an object of its own and the crease leaves no marks ("fewer than 10 marks" before).
+    The base plate ends where the web stands on it: the web's nearest points dropped onto the
+    plate's plane give the seam."""
+    from weldseam.seam import score_seam
+    from weldseam.sim import render_scene
+
+    scene = render_scene("fillet", seed=740014, camera="kinect_v2", profile="wide")
+    result = SeamExtractor(device="cpu")(scene.frame)
+    assert result.ok and result.joint == "fillet", result.reason
+    assert result.debug["evidence"]["foot_offset_px"] <= 2.0
+    focal = 0.5 * (scene.frame.intrinsics.fx + scene.frame.intrinsics.fy)
+    assert score_seam(result.seam_points, result.path, scene.truth, focal).path_rms_mm <= 2.0
+
+
+def test_a_surface_seen_in_front_of_the_plane_is_no_foot():
+    from weldseam.seam._confidence import contact_confidence
+
+    foot = {"foot_offset_px": 1.0, "foot_height_m": 0.05, "spread_px": 0.4, "residual_px": 0.4,
+            "marked": 1.0, "marks_per_pixel": 1.2}
+    conf, scores, joint = contact_confidence(foot)
+    assert joint == "fillet" and conf >= 0.9, scores
+    # The plane ends its height x cot(elevation) short of where the surface's foot would be: an
+    # occluding surface, not one standing on the plane.
+    assert contact_confidence(foot | {"foot_offset_px": 6.0})[0] == 0.0
+    # Nothing standing a plate's step above the plane: plane noise, no joint.
+    assert contact_confidence(foot | {"foot_height_m": 0.0015})[0] == 0.0
