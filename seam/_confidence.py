@@ -248,8 +248,8 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
 
     - **crease** (T or corner fillet): ``side_angle``, the angle (deg) between the mean normals
       of the surfaces either side of the line (a T or corner fillet bends by 45-90 degrees; a
-      line drawn across one smooth surface by a few at most), times ``residual_px``, the RMS
-      distance (px) of the marks to the line, ``behind`` (the line lies behind its
+      line drawn across one smooth surface by a few at most), times the marks' spread about
+      the line (below), ``behind`` (the line lies behind its
       flanks: a concave crease, not a convex edge; see the step) and ``corner``: the planes
       fitted to the surfaces 2-8 px either side meet, and where they meet is the line
       (``corner_px``, the path's median distance in pixels from the planes' corner line, or,
@@ -258,11 +258,21 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
       it). Mean normals that bend while the side planes do not meet at the line are no
       crease: on a wide gap that the sensor filled (a median filter bridging an occluding rim
       and the cut face behind it) the normals turn across the fill, but the surfaces either
-      side are offset by the gap, not joined;
+      side are offset by the gap, not joined. The crease's marks spread over a band around it (multipath in the corner, depth noise),
+      so this key scores their robust spread ``spread_px`` (1.4826 x median distance) on the
+      ``residual_px`` ramp; the other keys keep the RMS;
     - **step** (lap): parallel sides (``side_angle`` at most 10-20 degrees) a step apart
-      (``step_m``, side B's median distance to side A's plane: ``groove.min_step`` to twice that
+      (``step_m``, side B's median distance to side A's plane, and no less 8-16 px out,
+      ``step_far_m``: a lap's step lies between two plates; ``groove.min_step`` to twice that
       is the ramp, above ``groove.max_step`` no lap), the line lying behind its flanks
       (``groove_sigma``, ``_groove.groove_strength``) and ``residual_px``;
+    - **foot** (a web or plate standing on the workpiece plane, its face unseen: terms from
+      ``_contact._foot_line``): the standing surface ``foot_height_m`` above the plane
+      (``groove.min_step`` ramp), the plane's last pixels ``foot_offset_px`` across from its
+      dropped points (none at ``groove.max_foot_offset``, full at half: an occluding surface
+      lands short of them) and ``spread_px``; with ``marked`` and ``marks_per_pixel`` (a foot
+      divides nothing of its plane: no ``balance``). Labelled fillet above ``groove.max_step``,
+      else lap;
     - **groove** (tight butt joint): parallel sides with no step (``step_m`` below 0.35 of
       ``groove.min_step``, full at 0.15: flush plates, both 2-8 px and 8-16 px from the line
       (``step_far_m``; a median over hundreds of points, precise to a tenth of a millimetre);
