@@ -23,7 +23,8 @@ import numpy as np
 
 from weldseam.cloud.pixels import erode
 from weldseam.kernels import nearest_neighbor, radius_count
-from weldseam.seam._groove import MAD_TO_SIGMA, FootMarks, GrooveMarks, foot_marks, groove_strength, trim_ends
+from weldseam.seam._groove import (MAD_TO_SIGMA, FootMarks, GrooveMarks, _robust_plane, foot_marks, groove_strength,
+                                   trim_ends)
 from weldseam.seam._confidence import contact_confidence
 from weldseam.seam._path import fit_path
 
@@ -45,24 +46,6 @@ def _balance(obj: np.ndarray, path: np.ndarray, normals: np.ndarray, device: str
         return 0.0
     pos = float((side > 0).mean())
     return min(pos, 1.0 - pos)
-
-
-def _robust_plane(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares plane (centroid, unit normal) of ``q (n, 3)``, refitted twice on the points
-    within 2.5 robust sigmas of it: a side's band may hold a few points of the other plate (seen
-    past an occluding edge), which would tilt a plain fit towards it and hide the step."""
-    keep = np.ones(len(q), dtype=bool)
-    c, n = q.mean(0), np.array([0.0, 0.0, 1.0])
-    for _ in range(3):
-        sub = q[keep]
-        if len(sub) < 3:
-            break
-        c = sub.mean(0)
-        _, vecs = np.linalg.eigh((sub - c).T @ (sub - c))
-        n = vecs[:, 0]
-        r = np.abs((q - c) @ n)
-        keep = r <= max(2.5 * 1.4826 * float(np.median(r)), 1e-4)
-    return c, n
 
 
 def _split_sides(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footprint: float,

@@ -50,6 +50,24 @@ class GrooveMarks:
     footprint: float         # m per pixel at the workpiece
 
 
+def _robust_plane(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares plane (centroid, unit normal) of ``q (n, 3)``, refitted twice on the points
+    within 2.5 robust sigmas of it: a side's band may hold a few points of the other plate (seen
+    past an occluding edge), which would tilt a plain fit towards it and hide the step."""
+    keep = np.ones(len(q), dtype=bool)
+    c, n = q.mean(0), np.array([0.0, 0.0, 1.0])
+    for _ in range(3):
+        sub = q[keep]
+        if len(sub) < 3:
+            break
+        c = sub.mean(0)
+        _, vecs = np.linalg.eigh((sub - c).T @ (sub - c))
+        n = vecs[:, 0]
+        r = np.abs((q - c) @ n)
+        keep = r <= max(2.5 * 1.4826 * float(np.median(r)), 1e-4)
+    return c, n
+
+
 def _box(mask: np.ndarray, pad: int) -> tuple[slice, slice]:
     ys, xs = np.nonzero(mask)
     h, w = mask.shape
@@ -286,8 +304,6 @@ def foot_marks(points: np.ndarray, obj_mask: np.ndarray, valid: np.ndarray, foca
     points, obj_mask, valid = points[sy, sx], obj_mask[sy, sx], valid[sy, sx]
     flat_mask = obj_mask.reshape(-1)
     flat = points.reshape(-1, 3)
-    from weldseam.seam._contact import _robust_plane  # the contact stage's robust plane fit
-
     sample = flat[np.flatnonzero(flat_mask)[::8]].astype(np.float64)  # a plane to a fraction of a mm
     c, n = _robust_plane(sample)
     n = n if n @ c < 0 else -n  # towards the camera (at the origin)
