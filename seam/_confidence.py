@@ -248,8 +248,8 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
 
     - **crease** (T or corner fillet): ``side_angle``, the angle (deg) between the mean normals
       of the surfaces either side of the line (a T or corner fillet bends by 45-90 degrees; a
-      line drawn across one smooth surface by a few at most), times ``residual_px``, the RMS
-      distance (px) of the marks to the line, ``behind`` (the line lies behind its
+      line drawn across one smooth surface by a few at most), times the marks' spread about
+      the line (below), ``behind`` (the line lies behind its
       flanks: a concave crease, not a convex edge; see the step) and ``corner``: the planes
       fitted to the surfaces 2-8 px either side meet, and where they meet is the line
       (``corner_px``, the path's median distance in pixels from the planes' corner line, or,
@@ -258,11 +258,21 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
       it). Mean normals that bend while the side planes do not meet at the line are no
       crease: on a wide gap that the sensor filled (a median filter bridging an occluding rim
       and the cut face behind it) the normals turn across the fill, but the surfaces either
-      side are offset by the gap, not joined;
+      side are offset by the gap, not joined. The crease's marks spread over a band around it (multipath in the corner, depth noise),
+      so this key scores their robust spread ``spread_px`` (1.4826 x median distance) on the
+      ``residual_px`` ramp; the other keys keep the RMS;
     - **step** (lap): parallel sides (``side_angle`` at most 10-20 degrees) a step apart
-      (``step_m``, side B's median distance to side A's plane: ``groove.min_step`` to twice that
+      (``step_m``, side B's median distance to side A's plane, and no less 8-16 px out,
+      ``step_far_m``: a lap's step lies between two plates; ``groove.min_step`` to twice that
       is the ramp, above ``groove.max_step`` no lap), the line lying behind its flanks
       (``groove_sigma``, ``_groove.groove_strength``) and ``residual_px``;
+    - **foot** (a web or plate standing on the workpiece plane, its face unseen: terms from
+      ``_contact._foot_line``): the standing surface ``foot_height_m`` above the plane
+      (``groove.min_step`` ramp), the plane's last pixels ``foot_offset_px`` across from its
+      dropped points (none at ``groove.max_foot_offset``, full at half: an occluding surface
+      lands short of them) and ``spread_px``; with ``marked`` and ``marks_per_pixel`` (a foot
+      divides nothing of its plane: no ``balance``). Labelled fillet above ``groove.max_step``,
+      else lap;
     - **groove** (tight butt joint): parallel sides with no step (``step_m`` below 0.35 of
       ``groove.min_step``, full at 0.15: flush plates, both 2-8 px and 8-16 px from the line
       (``step_far_m``; a median over hundreds of points, precise to a tenth of a millimetre);
@@ -285,11 +295,14 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     step = float(terms.get("step_m", np.nan))
     flat = _ramp(angle, *FLAT_RAMP)
     behind = _ramp(float(terms.get("groove_sigma", np.nan)), g.min_groove_sigma, 2.0 * g.min_groove_sigma)
-    lap_step = _ramp(step, g.min_step, 2.0 * g.min_step) * float(step <= g.max_step)
     # The far band (8-16 px) confirms flush sides where it is seen; unseen, the near band decides.
     # A near band not seen (NaN) is no evidence of flush sides.
     step_far = float(terms.get("step_far_m", np.nan))
     far = step if not np.isfinite(step_far) else max(step, step_far)
+    # A lap's step lies between two plates, so it is as high 8-16 px from the line as 2-8 px
+    # from it; a step in the near band only is a slope or an edge beside the line, not a lap.
+    lap_height = step if not np.isfinite(step_far) else min(step, step_far)
+    lap_step = _ramp(lap_height, g.min_step, 2.0 * g.min_step) * float(step <= g.max_step)
     flush = _ramp(far, 0.35 * g.min_step, 0.15 * g.min_step)
     scores["behind"] = behind
     # The corner test needs the side planes (only measured with the groove marks and the camera):
@@ -297,13 +310,30 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     corner = 1.0 if "corner_px" not in terms else _ramp(float(terms["corner_px"]), g.max_corner_px,
                                                         0.5 * g.max_corner_px)
     scores["corner"] = corner
-    keys = {"fillet": scores["side_angle"] * behind * corner * scores["residual_px"],
+    # A crease's marks spread over a band around it (multipath in the corner, depth noise): its
+    # key asks their robust spread (``spread_px``, on the ``residual_px`` ramp) where measured, its
+    # place being tested by the corner; a groove's or a step's marks must hug the line (RMS).
+    spread = _ramp(float(terms.get("spread_px", terms.get("residual_px", np.nan))), *CONTACT_RAMPS["residual_px"])
+    scores["spread_px"] = spread
+    keys = {"fillet": scores["side_angle"] * behind * corner * spread,
             "lap": flat * lap_step * behind * scores["residual_px"],
             "butt": flat * flush * behind * scores["residual_px"]}
+    evidence = ("marked", "marks_per_pixel", "balance")
+    if "foot_offset_px" in terms:
+        # The foot of a surface standing on the plane (``_groove.foot_marks``): it stands a plate's
+        # step at least above the plane, rises from it where the plane ends (its nearest point
+        # dropped onto the plane lands on the plane's last pixel) and the marks hug the line. A
+        # foot divides nothing of the plane (a lap's lower plate ends under the upper one).
+        foot_step = _ramp(float(terms.get("foot_height_m", np.nan)), g.min_step, 2.0 * g.min_step)
+        on_foot = _ramp(float(terms["foot_offset_px"]), g.max_foot_offset, 0.5 * g.max_foot_offset)
+        scores["foot_step"], scores["foot_offset"] = foot_step, on_foot
+        height = float(terms.get("foot_height_m", 0.0))
+        keys = {("fillet" if height > g.max_step else "lap"): foot_step * on_foot * spread}
+        evidence = ("marked", "marks_per_pixel")
     joint = max(keys, key=keys.get)
     key = keys[joint]
     scores["key"] = key
-    rest = np.array([scores[k] for k in ("marked", "marks_per_pixel", "balance")])
+    rest = np.array([scores[k] for k in evidence])
     # Not measured (a caller without a noise model): no cost.
     precise = _ramp(float(terms.get("expected_error", 0.0)), 1.0, 0.5)
     scores["expected_error"] = precise

@@ -23,7 +23,9 @@ import numpy as np
 
 from weldseam.cloud.pixels import erode
 from weldseam.kernels import nearest_neighbor, radius_count
-from weldseam.seam._groove import GrooveMarks, groove_strength, trim_ends
+from weldseam.seam._groove import (MAD_TO_SIGMA, FootMarks, GrooveMarks, _robust_plane, foot_marks, groove_strength,
+                                   trim_ends)
+from weldseam.seam._confidence import contact_confidence
 from weldseam.seam._path import fit_path
 
 MIN_MARKED = 0.6     # fraction of the curve's length with marks within 3 px
@@ -44,24 +46,6 @@ def _balance(obj: np.ndarray, path: np.ndarray, normals: np.ndarray, device: str
         return 0.0
     pos = float((side > 0).mean())
     return min(pos, 1.0 - pos)
-
-
-def _robust_plane(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares plane (centroid, unit normal) of ``q (n, 3)``, refitted twice on the points
-    within 2.5 robust sigmas of it: a side's band may hold a few points of the other plate (seen
-    past an occluding edge), which would tilt a plain fit towards it and hide the step."""
-    keep = np.ones(len(q), dtype=bool)
-    c, n = q.mean(0), np.array([0.0, 0.0, 1.0])
-    for _ in range(3):
-        sub = q[keep]
-        if len(sub) < 3:
-            break
-        c = sub.mean(0)
-        _, vecs = np.linalg.eigh((sub - c).T @ (sub - c))
-        n = vecs[:, 0]
-        r = np.abs((q - c) @ n)
-        keep = r <= max(2.5 * 1.4826 * float(np.median(r)), 1e-4)
-    return c, n
 
 
 def _split_sides(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footprint: float,
@@ -254,10 +238,55 @@ class ContactLine:
     terms: dict | None = None  # evidence: marked, marks_per_pixel, balance, crease_fraction, residual_px
 
 
+def _foot_line(foot: FootMarks, obj: np.ndarray, noise_k: float, params, device: str | None,
+               why: list) -> ContactLine | None:
+    """The seam along the foot of a surface standing on the workpiece's plane (``foot_marks``):
+    a principal curve through the standing surface's nearest points dropped onto the plane (the
+    foot itself, however many of the plane's pixels before it were lost), of the first of the
+    three longest lines whose plane pixels reach the foot."""
+    fp = foot.footprint
+    for sel in foot.lines[:3]:
+        if len(sel) < 10:
+            why.append("foot line: fewer than 10 marks")
+            continue
+        marks = foot.partner[sel]
+        # The plane's last pixels reach the foot: their distance across to the dropped points
+        # (about one per pixel along the line). An occluded side ends short of it.
+        db, _ = nearest_neighbor(foot.base[sel], marks, 30.0 * fp, device=device)
+        offset_px = float(np.median(np.where(np.isfinite(db), db, 30.0 * fp))) / fp
+        if offset_px > params.groove.max_foot_offset:
+            why.append("foot line: the plane ends short of the foot")
+            continue
+        path, _ = fit_path(marks, params, device)
+        if len(path) < 2:
+            why.append("foot line: no curve through the marks")
+            continue
+        length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+        d, _ = nearest_neighbor(path, marks, 3.0 * fp, device=device)
+        marked = float(np.isfinite(d).mean())
+        extent = float(np.linalg.norm(path[-1] - path[0]))
+        if length < params.interface.min_seam_length or extent < params.interface.min_seam_length:
+            why.append("foot line: too short")
+            continue
+        dm, _ = nearest_neighbor(marks, path, 6.0 * fp, device=device)
+        near = np.isfinite(dm)
+        spread_px = float(MAD_TO_SIGMA * np.median(dm[near])) / fp if near.any() else np.inf
+        z = float(np.median(path[:, 2]))
+        height = float(np.median(foot.height[sel]))
+        terms = {"foot_offset_px": offset_px, "foot_height_m": height,
+                 "marked": marked, "marks_per_pixel": len(sel) * fp / extent, "spread_px": spread_px,
+                 "residual_px": spread_px, "length_px": length / fp,
+                 "expected_error": float(np.hypot(noise_k * z * z, fp / np.sqrt(3.0)))
+                 / params.confidence.path_tolerance}
+        kind = "fillet" if height > params.groove.max_step else "lap"
+        return ContactLine(path=path, marks=marks, kind=kind, pixels=obj, terms=terms)
+    return None
+
+
 def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, concave: np.ndarray,
                  normals: np.ndarray, noise_k: float, focal: float, params, device: str | None,
                  groove: GrooveMarks | None = None, camera: tuple[float, float, float, float] | None = None,
-                 why: list | None = None) -> ContactLine | None:
+                 why: list | None = None, valid: np.ndarray | None = None) -> ContactLine | None:
     """The contact line on the workpiece object ``obj`` (its flat pixel indices, from
     :func:`workpiece_object`; None: there is none); ``groove`` adds its marks and the groove
     evidence (``camera``: fx, fy, cx, cy of the crop's pixels)."""
@@ -321,6 +350,11 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
             dm, _ = nearest_neighbor(marks, path, 6.0 * z / focal, device=device)
             near = np.isfinite(dm)
             residual_px = float(np.sqrt(np.mean(dm[near] ** 2)) / (z / focal)) if near.any() else np.inf
+            # The same spread, robustly (px): 1.4826 x the marks' median distance, a Gaussian band's
+            # sigma as the RMS is, but not pulled past the band's width by the few marks of noise
+            # within 6 px. A crease's marks spread over a band around it (depth noise, multipath in
+            # the corner); its place is tested by the side planes meeting there (``corner_px``).
+            spread_px = (float(MAD_TO_SIGMA * np.median(dm[near])) / (z / focal)) if near.any() else np.inf
             angle, step = _two_surfaces(obj_points, obj_normals, path,
                                         z / focal, device)
             # Flush sides must stay flush farther out: a line beside a lap's step has its near
@@ -331,7 +365,7 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
                      "marked": marked,
                      "marks_per_pixel": len(marks) * (z / focal) / extent, "balance": balance,
                      "crease_fraction": crease_fraction, "near_fraction": float(near.mean()),
-                     "residual_px": residual_px, "length_px": length / (z / focal),
+                     "residual_px": residual_px, "spread_px": spread_px, "length_px": length / (z / focal),
                      # A line is placed to its pixel (RMS f / sqrt(3)) and the depth noise at its
                      # range, at best: over the weld's tolerance (see _confidence, expected_error).
                      "expected_error": float(np.hypot(noise_k * z * z, (z / focal) / np.sqrt(3.0)))
@@ -365,4 +399,14 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
             best = (score, ContactLine(path=path, marks=marks, kind=kind, pixels=obj, terms=terms))
             if linked:
                 break  # the candidates come strongest first: the first that passes is the seam
-    return None if best is None else best[1]
+    found = None if best is None else best[1]
+    sure = 0.0 if found is None else contact_confidence(found.terms or {}, params)[0]
+    if sure < params.confidence.min_confidence and valid is not None and groove is not None:
+        # No line of marks passed, or none is sure: the joint's face may be seen at grazing
+        # incidence, leaving a strip of nothing between the plane and the surface standing on it
+        # (``foot_marks``); the surer of the two lines is the seam.
+        foot = foot_marks(points, mask, valid, focal, params)
+        line = _foot_line(foot, obj, noise_k, params, device, why) if foot is not None else None
+        if line is not None and (found is None or contact_confidence(line.terms, params)[0] > sure):
+            return line
+    return found
