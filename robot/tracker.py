@@ -203,20 +203,24 @@ def _closest_on_polyline(x: np.ndarray, poly: np.ndarray):
     return a[k] + uc[idx, k][:, None] * ab[k], tang, interior
 
 
-def seam_shift(prev: np.ndarray, new: np.ndarray, iterations: int = 3) -> np.ndarray:
+def seam_shift(prev: np.ndarray, new: np.ndarray, iterations: int = 3, max_points: int = 64) -> np.ndarray:
     """Translation (3,) that carries seam ``prev`` (N,3) onto seam ``new`` (M,3), m.
 
     Point-to-line ICP, translation only: T = argmin sum_i |(I - t_i t_i^T)(x_i - y_i - T)|^2
     + w |T - T_arc|^2, with y_i the closest point of ``prev`` to x_i - T and t_i its
     tangent. The components across the seam come from the fit; along a straight
     seam the fit has no information, so the weak prior T_arc (the mean difference of
-    points matched by arc length, i.e. the ends) fills that in.
+    points matched by arc length, i.e. the ends) fills that in. The fit runs on at most
+    ``max_points`` of the new seam's samples, evenly spaced (a translation needs no more,
+    and the robot computes this on every seam it receives); the prior keeps its weight
+    per sample.
     """
     prev = np.asarray(prev, dtype=np.float64)
     new = np.asarray(new, dtype=np.float64)
     n = min(len(prev), len(new))
     t_arc = np.mean(new[:n] - prev[:n], axis=0)
     T = t_arc.copy()
+    new = new[::-(-len(new) // max_points)] if len(new) > max_points else new
     w = 0.02 * len(new)
     eye = np.eye(3)
     for _ in range(iterations):
