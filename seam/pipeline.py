@@ -183,8 +183,12 @@ class SeamExtractor:
         if len(work.parts) < 2:
             if not contact_ok:
                 return fail(work.reason or "one part only")
-            return self._contact(points, work, normals, support.noise_k, focal, timer, meta, dbg, fail,
-                                 camera)
+            contact = self._contact(points, work, normals, support.noise_k, focal, timer, meta, dbg, fail,
+                                    camera)
+            if not contact.ok and contact.reason.startswith("unsure"):
+                # The contact route's doubt is not the whole story: no two parts faced each other.
+                contact.reason = f"gap route: {work.reason or 'one part only'}; contact route: {contact.reason}"
+            return contact
         result = self._interface(work, normals, focal, timer, meta, dbg, fail, points, valid, support.noise_k)
         if result.ok or not contact_ok:
             return result
@@ -197,7 +201,12 @@ class SeamExtractor:
             # place within the tolerance: that gap is the joint, and a line elsewhere does not
             # make it good.
             return result
-        return contact if contact.ok or contact.confidence > result.confidence else result
+        best = contact if contact.ok or contact.confidence > result.confidence else result
+        if not best.ok:
+            # Both routes refused: say why each did (the contact route runs only once the gap
+            # route's seam was refused, and its doubt alone hides the cause).
+            best.reason = f"gap route: {result.reason}; contact route: {contact.reason}"
+        return best
 
     def _normals_and_edges(self, points: np.ndarray, obj: np.ndarray, smoothing: float, timer: _Timer
                            ) -> tuple[np.ndarray, np.ndarray]:
