@@ -45,8 +45,11 @@ a box) mostly lacks. With ``P`` the weld path (K, 3), ``t_k`` its unit tangents,
   where both rims are seen their midpoint fixes the centre, where one is the centre is
   that rim offset by a borrowed half gap, and whatever the sensor did to the rims (a
   median or speckle filter eating into or bleeding over the gap, the disparity step)
-  is checked by no opposite rim. The bound grows as the path rests on fewer pairs. No
-  evidence at the tolerance, full at half of it.
+  is checked by no opposite rim. The bound grows as the path rests on fewer pairs. Where
+  the frame's noise widened the rim band ``b`` beyond a pixel (``interface.noise_slack``:
+  the rims were taken from a row ``b`` wide), a rim point is known no better than
+  ``b / sqrt(3)``: the larger of the two is the point's error. No evidence at the
+  tolerance, full at half of it.
 
 Each term maps to a score in [0, 1] by a linear ramp between a value that is no
 evidence at all and one that is full evidence (``_ramp``). The confidence is
@@ -177,14 +180,15 @@ def _off_surface(side: np.ndarray, pix_a: np.ndarray, pix_b: np.ndarray) -> tupl
 def interface_evidence(path: np.ndarray, centres: np.ndarray, pairs, ca, cb, local_gap: np.ndarray,
                        seam_count: int, footprint: float, params, device: str | None,
                        points: np.ndarray, valid: np.ndarray, noise_k: float, share: float,
-                       side: np.ndarray | None = None) -> Evidence:
+                       side: np.ndarray | None = None, band: float | None = None) -> Evidence:
     """Evidence terms of a two-part seam (see the module docstring).
 
     ``path (K, 3)``, ``centres (n, 3)``, ``pairs`` (:class:`_interface.Pairs`), ``ca``, ``cb``
     (:class:`_interface.RimCandidates`), ``local_gap (K,)``, ``seam_count`` reported rim points,
     ``points (H, W, 3)`` and ``valid (H, W)`` the organized cloud the pixels index, ``noise_k``
     the depth noise model (``sigma = k z^2``), ``share`` the halves' share of the largest object,
-    ``side (H, W)`` the halves' pixels (1 half A, 2 half B, 0 neither; None: no contrast term).
+    ``side (H, W)`` the halves' pixels (1 half A, 2 half B, 0 neither; None: no contrast term),
+    ``band`` the rim band (m) the rims were taken from (None: one ``footprint``).
     """
     reach = max(0.003, 1.5 * footprint)
     length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
@@ -207,7 +211,11 @@ def interface_evidence(path: np.ndarray, centres: np.ndarray, pairs, ca, cb, loc
         paired = float(np.isfinite(d).mean())
     sigma = noise_k * float(np.median(path[:, 2])) ** 2
     tolerance = params.confidence.path_tolerance
-    expected = float(np.hypot(sigma, footprint / np.sqrt(3.0))) / max(paired, 1e-3) / tolerance
+    # A rim point lies anywhere within the band beyond the rim's nearest row (one pixel, or wider
+    # where the frame's noise widened the band): that width is its placement error.
+    width = max(footprint, band or 0.0)
+    point = max(float(np.hypot(sigma, footprint / np.sqrt(3.0))), width / np.sqrt(3.0))
+    expected = point / max(paired, 1e-3) / tolerance
     tangents = _tangents(path)
     gap_spread, crossing = np.inf, 1.0
     if len(pairs.centres) >= 3:

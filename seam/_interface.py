@@ -16,6 +16,12 @@ interface edge when
   other's rim, the occluding half's own rim has the hidden half behind it at a slant,
   and it is the only rim there is of that stretch of the seam.
 
+A stereo camera's median filter (and its matcher's window) blends the rim into the gap:
+the pixels just past a rim take depths between the half's surface and what the gap shows
+behind it, and they lie nearer the other half than the rim does. :func:`drop_fill` removes
+the candidates that lie behind their own half's surface, extrapolated from the pixels
+inwards of them, by more than the frame's noise allows (the fill, not the rim).
+
 Of these, :func:`rim_proper` keeps the rim: the points that come locally closest to
 the other half. Candidates of A and B that are each other's nearest candidate across the joint
 are pairs: their midpoint is a centre-line sample and their distance the local
@@ -87,6 +93,70 @@ def rim_candidates(part, other, normals_flat: np.ndarray, params, footprint: flo
     keep = ~facing & ~toward & ~behind
     return RimCandidates(points=p[keep], pixels=pix[keep], normals=np.where(n_ok[keep, None], n[keep], np.nan),
                          across=u[keep], distance=d[keep])
+
+
+def drop_fill(cand: RimCandidates, points: np.ndarray, own: np.ndarray, camera, noise_k: float,
+              sigmas: float, reach: int) -> RimCandidates:
+    """The candidates that lie on their own half's surface: without the gap's fill.
+
+    ``points (H, W, 3)`` the organized cloud the candidates' ``pixels`` index, ``own (H, W)``
+    the half's pixels, ``camera`` ``(fx, fy, cx, cy)`` of that image. For each candidate the
+    pixels 2 .. ``reach`` steps inwards (away from the other half, along the image direction
+    of ``across``) on its own half give the surface: inverse depth is affine in the image over
+    a plane, so a line fitted to ``1 / z`` against the step, extrapolated to step 0, is the
+    depth the surface would have at the candidate's pixel. A candidate deeper than that by
+    more than ``sigmas`` noise sigmas (``sigma = noise_k z^2``) is fill: a pixel the sensor
+    blended with what the gap shows behind it. The others move along their camera rays onto the
+    surface, by at most that many sigmas. Candidates with fewer than 4 inward pixels are
+    kept (nothing to test them against), and so is every candidate when the test would leave
+    fewer than 3. ``sigmas`` 0 or no ``camera`` keeps every candidate.
+    """
+    n = len(cand.points)
+    if sigmas <= 0 or camera is None or n == 0 or reach < 5 or noise_k <= 0:
+        return cand
+    fx, fy, cx, cy = camera
+    h, w = own.shape
+    y, x = np.divmod(cand.pixels, w)
+    p = cand.points.astype(np.float64)
+    z = np.maximum(p[:, 2], 1e-6)
+    q = p + 0.01 * cand.across
+    qz = np.maximum(q[:, 2], 1e-6)
+    du = q[:, 0] / qz * fx - p[:, 0] / z * fx
+    dv = q[:, 1] / qz * fy - p[:, 1] / z * fy
+    norm = np.maximum(np.hypot(du, dv), 1e-9)
+    du, dv = du / norm, dv / norm
+    s0 = s1 = s2 = sy = sty = 0.0
+    for t in range(2, reach + 1):
+        yy = np.rint(y - t * dv).astype(np.int64)
+        xx = np.rint(x - t * du).astype(np.int64)
+        inside = (yy >= 0) & (yy < h) & (xx >= 0) & (xx < w)
+        yy, xx = np.clip(yy, 0, h - 1), np.clip(xx, 0, w - 1)
+        zt = points[yy, xx, 2].astype(np.float64)
+        ok = inside & own[yy, xx] & np.isfinite(zt) & (zt > 0)
+        inv = np.where(ok, 1.0 / np.where(ok, zt, 1.0), 0.0)
+        k = ok.astype(np.float64)
+        s0, s1, s2 = s0 + k, s1 + k * t, s2 + k * t * t
+        sy, sty = sy + inv, sty + inv * t
+    det = s0 * s2 - s1 * s1
+    tested = (s0 >= 4) & (det > 0)
+    slope = np.where(tested, (s0 * sty - s1 * sy) / np.where(tested, det, 1.0), 0.0)
+    inv0 = np.where(tested, (sy - slope * s1) / np.maximum(s0, 1.0), 0.0)
+    tested &= inv0 > 0
+    surface = 1.0 / np.where(tested, inv0, 1.0)
+    fill = tested & (z - surface > sigmas * noise_k * z * z)
+    if n - int(fill.sum()) < 3:
+        return cand
+    keep = ~fill
+    # The rest move along their rays towards it, by at most those sigmas (what the noise allows a
+    # measured depth to be off): the rim's pixel says where it is across the joint, its surface (a
+    # fit over several pixels, not one blended, noisy depth) how deep. Where the line does not
+    # follow the surface (grazing or strongly curved), the point moves no farther than the noise.
+    snap = tested & ~fill
+    limit = sigmas * noise_k * z * z
+    target = z + np.clip(surface - z, -limit, limit)
+    pts = np.where(snap[:, None], p * (target / z)[:, None], p).astype(cand.points.dtype)
+    return RimCandidates(points=pts[keep], pixels=cand.pixels[keep], normals=cand.normals[keep],
+                         across=cand.across[keep], distance=cand.distance[keep])
 
 
 def mutual_pairs(ca: RimCandidates, cb: RimCandidates, max_gap: float, slack: float,

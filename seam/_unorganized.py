@@ -104,7 +104,7 @@ def _sensor_view(frame: Frame, pts: np.ndarray, camera_to_input: np.ndarray, kin
     index = np.flatnonzero(ok)
     owner = np.where(owner >= 0, index[np.maximum(owner, 0)], -1)
     result = organized(Frame(points=grid, intrinsics=intr, stamp=frame.stamp, seq=frame.seq,
-                             frame_id=frame.frame_id))
+                             frame_id=frame.frame_id, meta={"regridded": True}))
     timer.lap("organized_pipeline")
     vv = VirtualView(camera_to_input, intr, grid, owner, 0, float(spacing), float(spacing))
     result = _map_back(result, vv, pts, device)

@@ -104,7 +104,15 @@ class InterfaceStage:
     max_gap: float = 0.03
     """Largest gap (m) between the halves that still counts as a joint."""
     band: float = 0.0
-    """Width (m) of the seam band beyond the measured gap. auto: max(2 mm, 1.0 x footprint)."""
+    """Width (m) of the seam band beyond the measured gap. auto: max(2 mm, 1.0 x footprint),
+    widened to ``noise_slack`` noise sigmas of a distance between two rim points where the
+    frame's depth noise is larger (their root sum of squares)."""
+    noise_slack: float = 2.0
+    """The auto ``band`` is at least this many sigmas of the noise of a distance between two
+    rim points (``sqrt(2) k z^2``, ``k`` the frame's measured depth noise): the rim row and the
+    mutual pairs across the gap allow for it, so that noise (a stereo camera's disparity steps at
+    range) does not thin the rim to the points it pushed towards the other half. A sensor's own
+    pixel grid only (not a cloud re-gridded by a virtual camera). 0: footprint only."""
     search_radius: float = 0.0
     """Radius (m) of the centroid-shift neighbourhood. auto: 4 x footprint, 6-15 mm."""
     max_normal_angle: float = 50.0
@@ -127,6 +135,18 @@ class InterfaceStage:
     (deg) from its camera ray: nearer, the direction to the other half points mostly out of the
     surface and its projection into the surface does not say where across the joint is. Such
     candidates still pair, and count as seam points."""
+    fill_sigma: float = 2.5
+    """A rim candidate deeper than its own half's surface (extrapolated from the pixels inwards
+    of it) by more than this many noise sigmas is the gap's fill, not the rim: a stereo camera's
+    median filter and matching window blend the pixels just past a rim with what the gap shows
+    behind it, and those pixels lie nearer the other half than the rim (``_interface.drop_fill``).
+    The other candidates move along their rays towards that surface, by at most this many sigmas,
+    for the weld path (the reported seam points stay as measured). 0: no test."""
+    fill_reach: int = 6
+    """Pixels inwards of a rim candidate (from 2 to this many) whose surface it is tested against
+    (``fill_sigma``): past the median filter's reach into the half, short enough that a curved
+    surface is nearly a line in inverse depth (a 40 mm radius at 2.5 mm per pixel: the line's
+    extrapolation is about 1 mm off, the move is capped at ``fill_sigma`` sigmas)."""
     rim_slack: float = 0.75
     """Reported seam points lie at most this fraction of the band behind the locally closest
     row of the rim (the path uses the whole band, to have samples enough)."""

@@ -55,7 +55,7 @@ from weldseam.kernels import (EDGELABEL_HIGH_CURVATURE, EdgeParams, LabelProximi
 from weldseam.seam._confidence import contact_confidence, interface_evidence
 from weldseam.seam._contact import find_contact, workpiece_object
 from weldseam.seam._groove import groove_marks
-from weldseam.seam._interface import mutual_pairs, rim_candidates, rim_proper
+from weldseam.seam._interface import drop_fill, mutual_pairs, rim_candidates, rim_proper
 from weldseam.seam._parts import find_workpiece
 from weldseam.seam._path import (SurfaceSamples, fit_path, gap_along, seam_centres, select_on_path,
                                  torch_directions, trim_to_pairs)
@@ -68,6 +68,13 @@ from weldseam.seam.params import SeamParams
 
 
 EDGE_STENCIL_REACH = 6  # px: Gaussian (2) + Sobel (1) + non-maximum suppression (1), and 2 to spare
+
+
+def _pixel_mask(pixels: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool image of the flat pixel indices ``pixels``."""
+    mask = np.zeros(shape[0] * shape[1], dtype=bool)
+    mask[pixels] = True
+    return mask.reshape(shape)
 
 
 class _Timer:
@@ -180,6 +187,9 @@ class SeamExtractor:
         # The contact-line route: one object holding both halves (a scan's side views skip it).
         contact_ok = bool(work.objects) and frame.meta.get("contact", True)
         camera = (intr.fx, intr.fy, intr.cx - roi.x0, intr.cy - roi.y0) if intr else None
+        # A sensor's own pixel grid: where its matcher and filters blended rims into the gap (a
+        # merged or unorganized cloud re-gridded by a virtual camera has no such blending).
+        sensor_grid = not (frame.meta.get("virtual") or frame.meta.get("regridded"))
         if len(work.parts) < 2:
             if not contact_ok:
                 return fail(work.reason or "one part only")
@@ -189,7 +199,8 @@ class SeamExtractor:
                 # The contact route's doubt is not the whole story: no two parts faced each other.
                 contact.reason = f"gap route: {work.reason or 'one part only'}; contact route: {contact.reason}"
             return contact
-        result = self._interface(work, normals, focal, timer, meta, dbg, fail, points, valid, support.noise_k)
+        result = self._interface(work, normals, focal, timer, meta, dbg, fail, points, valid, support.noise_k,
+                                 camera if sensor_grid else None, sensor_grid)
         if result.ok or not contact_ok:
             return result
         # Two parts that are no joint (a stereo shadow splits a T joint's plates, an occluding
@@ -246,7 +257,12 @@ class SeamExtractor:
         return float(np.clip(0.005 / (z_obj / focal), 3.0, 10.0))
 
     # -- two halves facing each other across a gap -----------------------------------------
-    def _interface(self, work, normals, focal, timer, meta, dbg, fail, points, valid, noise_k) -> SeamResult:
+    def _interface(self, work, normals, focal, timer, meta, dbg, fail, points, valid, noise_k,
+                   camera=None, sensor_grid: bool = True) -> SeamResult:
+        """The two-part seam; ``camera`` (the crop's fx, fy, cx, cy) where the pixels are a
+        sensor's own grid, None where they are not (no test for the gap's fill then).
+        ``sensor_grid`` False (a cloud re-gridded by a virtual camera, each pixel the nearest of
+        the points at the point spacing, not a depth measured along its ray): no noise slack."""
         p = self.params
         normals_flat = normals.reshape(-1, 3)
         a, b = work.parts
@@ -254,7 +270,21 @@ class SeamExtractor:
         footprint = float(np.median(np.concatenate([a.points[:, 2], b.points[:, 2]]))) / focal
         ca = rim_candidates(a, b, normals_flat, p, footprint, self.device)
         cb = rim_candidates(b, a, normals_flat, p, footprint, self.device)
-        band = p.interface.band or max(0.002, footprint)
+        # Without the pixels the sensor blended into the gap (a stereo frame's median filter), and
+        # the rims on their own surfaces.
+        measured = ca, cb
+        ca, cb = (drop_fill(cand, points, _pixel_mask(part.pixels, valid.shape), camera, noise_k,
+                            p.interface.fill_sigma, p.interface.fill_reach) for cand, part in ((ca, a), (cb, b)))
+        band = reported = p.interface.band
+        if not band:
+            # The rims' distances to the other half scatter with both points' depth noise
+            # (sqrt(2) sigma, sigma = k z^2; a stereo camera's disparity steps at range): the
+            # band is at least that many noise sigmas wide, or the rim row is thinned to the
+            # points the noise happened to push towards the other half.
+            z_seam = float(np.median(np.concatenate([a.points[:, 2], b.points[:, 2]])))
+            noise = p.interface.noise_slack * np.sqrt(2.0) * noise_k * z_seam ** 2 if sensor_grid else 0.0
+            reported = max(0.002, footprint)
+            band = float(np.hypot(reported, noise))
         rim_radius = max(0.006, 3.0 * footprint)
         ca = rim_proper(ca, rim_radius, slack=band)
         cb = rim_proper(cb, rim_radius, slack=band)
@@ -278,14 +308,18 @@ class SeamExtractor:
         margin = max(0.0015, 0.5 * footprint)
         # Reported points: the rim proper in a stricter sense (the path used a looser one
         # to have samples enough), so that the row behind the rim stays out.
-        strict = p.interface.rim_slack * band
-        ra, rb = rim_proper(ca, rim_radius, slack=strict), rim_proper(cb, rim_radius, slack=strict)
+        strict = p.interface.rim_slack * reported
+        # They are the cloud's own points as measured, the fill test's pixels among them (the path
+        # rests on the rims moved onto their surfaces, without the fill): what lies within the
+        # tolerance of the joint is reported as before.
+        ra, rb = (rim_proper(c, rim_radius, slack=strict) for c in measured)
         seam_a = select_on_path(ra, path, local_gap, margin, self.device)
         seam_b = select_on_path(rb, path, local_gap, margin, self.device)
         seam_points = np.concatenate([ra.points[seam_a], rb.points[seam_b]]).astype(np.float64)
         side = np.concatenate([np.zeros(seam_a.sum(), np.int8), np.ones(seam_b.sum(), np.int8)])
         gap = float(np.median(local_gap))
-        torch = torch_directions(path, ca, cb, radius=max(3 * band, 0.006), device=self.device)
+        # (From the reported rims: the noise-wide band holds more rows, not more normals to average.)
+        torch = torch_directions(path, ra, rb, radius=max(3 * reported, 0.006), device=self.device)
         timer.lap("torch")
         largest = max((len(o) for o in work.objects or []), default=1)
         side_of = np.zeros(valid.size, dtype=np.int8)
@@ -293,7 +327,7 @@ class SeamExtractor:
         evidence = interface_evidence(path, centres, pairs, ca, cb, local_gap, len(seam_points), footprint, p,
                                       self.device, points, valid, noise_k,
                                       share=(len(a.pixels) + len(b.pixels)) / max(largest, 1),
-                                      side=side_of.reshape(valid.shape))
+                                      side=side_of.reshape(valid.shape), band=band)
         confidence = evidence.confidence()
         dbg["evidence"] = evidence.to_dict()
         timer.lap("confidence")
