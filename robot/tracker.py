@@ -313,6 +313,9 @@ class SeamTracker:
             self._note("seam captured before the hold: still holding")
             return False
         path = np.asarray(path, dtype=np.float64)
+        # what a seam whose plan fails the safety check must not leave behind (see below)
+        before = (self._seam, list(self._history), self._velocity.copy(), self._last_seam_s,
+                  list(self._seam_stamps))
         step = self.p.segment
         pts, s = resample_path(path, step, self.p.smooth)
         if torch_dir is not None and len(torch_dir) == len(path):
@@ -341,7 +344,22 @@ class SeamTracker:
         elif self.phase == "idle" and self._armed and self.fault is None and ready:
             self._start_trace(now)
         elif self.phase in ("descend", "trace") and self.p.mode == "track":
-            if self._replan(now):
+            refused = self._replan(now)
+            if isinstance(refused, str):
+                # One implausible seam (a wrong measurement, a velocity it implies that would carry
+                # the plan out of the box) must not stop the cell for an operator: it is refused
+                # like a bad input, the checked plan goes on, and it does not count as fresh, so
+                # that seams which keep failing hold the arm at seam_timeout.
+                self._seam, history, self._velocity, self._last_seam_s, stamps = before
+                self._history.clear()
+                self._history.extend(history)
+                self._seam_stamps.clear()
+                self._seam_stamps.extend(stamps)
+                self.seams_used -= 1
+                self.seams_refused += 1
+                self._note(f"seam refused: its plan fails the safety check ({refused})")
+                return False
+            if refused:
                 self.retargets += 1
                 self._handover(seam.stamp_ns, "retarget")
         return True
@@ -522,9 +540,11 @@ class SeamTracker:
                 prev_v, prev_dt = v, dt
             prev_p = x
 
-    def _replan(self, now: float) -> bool:
+    def _replan(self, now: float) -> bool | str:
         """Replace the not-yet-sent rest of the trace with one planned on the newest seam,
-        timed from when the torch reaches the last move already in the controller."""
+        timed from when the torch reaches the last move already in the controller. True when
+        replanned, False when there is nothing to replan, the safety check's message when
+        the new plan fails it (the current plan is kept)."""
         if not self._sent or self._sent[-1].s is None:
             return False
         last = self._sent[-1]
@@ -533,8 +553,7 @@ class SeamTracker:
         try:
             self._check(plan, last.target.position)
         except SafetyError as exc:
-            self._halt(str(exc))
-            return False
+            return str(exc)
         self._pending = plan
         return True
 

@@ -233,3 +233,27 @@ def test_controller_that_stops_answering_stops_the_trace():
         cell.tracker.tick()
         cell.ctrl.advance(0.008)
     assert cell.tracker.phase == "stopped" and "not answering" in cell.tracker.fault
+
+
+def test_one_wild_seam_while_tracking_is_refused_and_the_trace_goes_on():
+    """A seam 1 m off (a wrong measurement) would carry the re-planned trace out of the box:
+    the tracker refuses that seam, keeps the checked plan and finishes the trace; it does
+    not stop the cell for an operator, and the arm never leaves the box."""
+    cell = Cell(mode="track", noise=0.0)
+    assert cell.run(until=lambda c: c.tracker.phase == "trace" and c.tracker.progress() > 0.3)
+    tr = cell.tracker
+    used, refused, retargets = tr.seams_used, tr.seams_refused, tr.retargets
+    lo, hi = np.asarray(tr.p.workspace_lo), np.asarray(tr.p.workspace_hi)
+    assert not tr.on_seam(cell.true_seam(cell.clock()) + [1.0, -1.5, -1.0], None, int(cell.clock() * 1e9),
+                          "robot_base", {"status": "ok"})
+    assert tr.phase == "trace" and tr.fault is None
+    assert tr.seams_refused == refused + 1 and tr.seams_used == used and tr.retargets == retargets
+    assert "safety check" in tr.last_note
+    tips = []
+    while cell.clock() < EPOCH + 60 and not tr.traces_done and tr.phase != "stopped":
+        cell.step()
+        tips.append(cell.ctrl.position())
+    assert tr.traces_done == 1 and tr.fault is None
+    tips = np.array(tips)
+    assert np.all(tips >= lo - 1e-9) and np.all(tips <= hi + 1e-9)
+    assert np.median(cell.errors) < 1e-3
