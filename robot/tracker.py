@@ -357,7 +357,7 @@ class SeamTracker:
                 self._seam_stamps.extend(stamps)
                 self.seams_used -= 1
                 self.seams_refused += 1
-                self._note(f"seam refused: its plan fails the safety check ({refused})")
+                self._note(f"its re-planned trace fails the safety check ({refused})")
                 return False
             if refused:
                 self.retargets += 1

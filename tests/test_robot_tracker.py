@@ -248,7 +248,7 @@ def test_one_wild_seam_while_tracking_is_refused_and_the_trace_goes_on():
                           "robot_base", {"status": "ok"})
     assert tr.phase == "trace" and tr.fault is None
     assert tr.seams_refused == refused + 1 and tr.seams_used == used and tr.retargets == retargets
-    assert "safety check" in tr.last_note
+    assert "safety check" in tr.last_note and not tr.last_note.startswith("seam refused")
     tips = []
     while cell.clock() < EPOCH + 60 and not tr.traces_done and tr.phase != "stopped":
         cell.step()
