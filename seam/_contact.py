@@ -257,13 +257,11 @@ def _foot_line(foot: FootMarks, obj: np.ndarray, noise_k: float, params, device:
         if offset_px > params.groove.max_foot_offset:
             why.append("foot line: the plane ends short of the foot")
             continue
-        path, _ = fit_path(marks, params, device)
-        if len(path) < 2:
+        curve = _curve_through(marks, 3.0 * fp, params, device)
+        if curve is None:
             why.append("foot line: no curve through the marks")
             continue
-        length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
-        d, _ = nearest_neighbor(path, marks, 3.0 * fp, device=device)
-        marked = float(np.isfinite(d).mean())
+        path, length, marked = curve
         extent = float(np.linalg.norm(path[-1] - path[0]))
         if length < params.interface.min_seam_length or extent < params.interface.min_seam_length:
             why.append("foot line: too short")
@@ -322,13 +320,11 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
             if len(idx) < 10:
                 why.append("contact line: marks do not line up")
                 continue
-        path, _ = fit_path(marks, params, device)
-        if len(path) < 2:
+        curve = _curve_through(marks, 3.0 * z / focal, params, device)
+        if curve is None:
             why.append("contact line: no curve through the marks")
             continue
-        length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
-        d, _ = nearest_neighbor(path, marks, 3.0 * z / focal, device=device)
-        marked = float(np.isfinite(d).mean())
+        path, length, marked = curve
         if length < params.interface.min_seam_length or marked < MIN_MARKED:
             why.append("contact line: too short or too sparsely marked")
             continue
@@ -410,3 +406,15 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
         if line is not None and (found is None or contact_confidence(line.terms, params)[0] > sure):
             return line
     return found
+
+
+def _curve_through(marks: np.ndarray, reach: float, params, device: str | None
+                   ) -> tuple[np.ndarray, float, float] | None:
+    """The weld path fitted through a line's ``marks`` (N, 3): ``(path (K, 3), length m, the
+    share of its samples with a mark within reach m)``; None when no curve fits."""
+    path, _ = fit_path(marks, params, device)
+    if len(path) < 2:
+        return None
+    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    d, _ = nearest_neighbor(path, marks, reach, device=device)
+    return path, length, float(np.isfinite(d).mean())

@@ -432,13 +432,14 @@ def _scene(layout: _Layout, renderer: Renderer, t: float, rng: np.random.Generat
            camera: str, model: NoiseModel, systematic: SystematicBias | None, stamp_ns: int, seq: int,
            labels_file: str, view: _StaticView | None = None) -> SimScene:
     intr = renderer.intrinsics
-    if view is not None and view.same(layout.workpiece_pose(t)):
+    pose = None if view is None else layout.workpiece_pose(t)
+    if view is not None and view.same(pose):
         meshes, out = view.meshes, view.out
     else:
         meshes = layout.meshes(t)
         out = renderer.render(meshes, layout.camera_to_world)
         if view is not None:
-            view.reset(layout.workpiece_pose(t), meshes, out)
+            view.reset(pose, meshes, out)
     depth = _shade(layout, meshes, out, renderer, model, systematic, rng, intr, view)
     truth = _truth(layout, meshes, renderer, t, family=family, seed=seed, camera=camera, model=model,
                    systematic=systematic, stamp_ns=stamp_ns, seq=seq, labels_file=labels_file, view=view)
