@@ -56,16 +56,22 @@ class FrameProbe:
         wp = warp()
         self._wp = wp
         array = wp.array
-        self._saved = (wp.launch, array.numpy, array._init_new, wp.utils.array_scan, wp.utils.radix_sort_pairs)
-        launch, numpy, init_new, scan, radix = self._saved
+        self._saved = (wp.launch, array.numpy, array._init_new, wp.utils.array_scan, wp.utils.radix_sort_pairs,
+                       wp.Launch.launch)
+        launch, numpy, init_new, scan, radix, replay = self._saved
         counts, device = self.counts, self.device
 
         def on_device(arr) -> bool:
             return str(getattr(arr, "device", "")) == device
 
         def counted_launch(*a, **k):
-            counts.launches += 1
+            if not k.get("record_cmd"):      # a recorded launch counts when it is replayed
+                counts.launches += 1
             return launch(*a, **k)
+
+        def counted_replay(cmd, *a, **k):
+            counts.launches += 1
+            return replay(cmd, *a, **k)
 
         def counted_numpy(arr, *a, **k):
             if on_device(arr):
@@ -91,11 +97,13 @@ class FrameProbe:
         array._init_new = counted_init_new
         wp.utils.array_scan = counted_scan
         wp.utils.radix_sort_pairs = counted_radix
+        wp.Launch.launch = counted_replay
         return self
 
     def __exit__(self, *exc: Any) -> None:
         wp = self._wp
-        wp.launch, wp.array.numpy, wp.array._init_new, wp.utils.array_scan, wp.utils.radix_sort_pairs = self._saved
+        (wp.launch, wp.array.numpy, wp.array._init_new, wp.utils.array_scan, wp.utils.radix_sort_pairs,
+         wp.Launch.launch) = self._saved
 
 
 def builtin_frames() -> list[tuple[str, Any]]:
