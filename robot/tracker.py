@@ -11,8 +11,9 @@ owner (``tick``, 50-200 Hz). It makes one trace per seam:
 
 Tracking (``mode="track"``): every new seam re-targets the rest of the trace.
 Paths are matched by arc length s from the seam start. The workpiece motion is
-estimated from successive seams, X_i = X_{i-1} + mean_s(P_i(s) - P_{i-1}(s)),
-velocity v = least-squares slope of X over the last ``velocity_window`` seams,
+estimated from successive seams, X_i = X_{i-1} + shift(P_{i-1} -> P_i) (:func:`seam_shift`),
+velocity v = the Theil-Sen slope of X over the last ``velocity_window`` seams (per axis, the
+median of the slopes between every pair of them: one wrong seam among six cannot set it),
 and each target is placed where its seam point will be when the torch gets
 there: Q(s) = P_latest(s) + v (t(s) - t_capture), with t(s) counted from when
 the torch will reach the last move already in the controller (the buffered
@@ -24,7 +25,11 @@ motion within that time.
 Safety, always on: every target is checked against the ``workspace`` box, the
 path speed against ``max_speed`` and the path's implied acceleration against
 ``max_accel``; a violation refuses the whole plan (or stops a running trace)
-with a fault, nothing is clipped. Seams whose ``frame_id`` is not the robot
+with a fault, nothing is clipped. While tracking, one implausible seam does not stop the
+cell: a seam whose shift from the last one implies a workpiece faster than
+``max_work_speed``, or whose re-planned trace (or new trace, or continuation after a
+hold) fails the check, is refused like a bad input and the tracker waits for the next
+one (a seam that keeps failing holds the arm at ``seam_timeout``). Seams whose ``frame_id`` is not the robot
 base or whose calibration is marked invalid are refused. In tracking mode a
 seam stream that goes quiet for ``seam_timeout`` s, or a seam source reported
 dead (``on_source_lost``), stops the arm and *holds* it (phase "held"): nothing
@@ -67,7 +72,7 @@ class SafetyError(ControllerError):
 _RANGES = {
     "speed": (1e-4, 0.5), "rapid_speed": (1e-4, 0.5), "approach_speed": (1e-4, 0.5), "max_speed": (1e-4, 0.5),
     "max_accel": (0.01, 20.0), "approach": (0.0, 0.3), "retreat": (0.0, 0.3), "segment": (1e-4, 0.05),
-    "horizon": (0.01, 10.0), "velocity_window": (2, 100), "smooth": (0.0, 0.1),
+    "horizon": (0.01, 10.0), "velocity_window": (2, 100), "smooth": (0.0, 0.1), "max_work_speed": (1e-3, 2.0),
     "seam_timeout": (0.01, 30.0), "seam_periods": (1.5, 100.0), "controller_timeout": (0.01, 30.0),
 }
 
@@ -84,6 +89,9 @@ class TrackerParams:
     horizon: motion time kept in the controller ahead of the torch, s [0.3].
     predict: compensate the workpiece motion between capture and arrival [True].
     velocity_window: seams used for the velocity estimate [6].
+    max_work_speed: the fastest workpiece motion tracking believes, m/s [0.2]: a seam whose
+    shift from the previous one implies more is a wrong measurement (refused while a trace
+    runs; before one, it starts the velocity estimate afresh: a new part may have been placed).
     smooth: moving-average window along the path before resampling, m [0.004] (0: off).
     seam_timeout: tracking watchdog, s [0.3]: the newest seam may be this old at most;
     seam_periods: ... or this many times the measured seam period (the median interval between
@@ -107,6 +115,7 @@ class TrackerParams:
     horizon: float = 0.3
     predict: bool = True
     velocity_window: int = 6
+    max_work_speed: float = 0.2
     smooth: float = 0.004
     seam_timeout: float = 0.3
     seam_periods: float = 3.0
@@ -276,7 +285,7 @@ class SeamTracker:
         self.traces_done = 0
         self.commands: list[dict] = []          # plan hand-overs since the last drain (for the graph)
         self._seam: _Seam | None = None
-        self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=max(2, params.velocity_window))
+        self._history: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=max(2, params.velocity_window))
         self._velocity = np.zeros(3)
         self._last_seam_s = -math.inf
         self._seam_stamps: deque[float] = deque(maxlen=17)
@@ -315,7 +324,7 @@ class SeamTracker:
         path = np.asarray(path, dtype=np.float64)
         # what a seam whose plan fails the safety check must not leave behind (see below)
         before = (self._seam, list(self._history), self._velocity.copy(), self._last_seam_s,
-                  list(self._seam_stamps))
+                  list(self._seam_stamps), self.seams_used)
         step = self.p.segment
         pts, s = resample_path(path, step, self.p.smooth)
         if torch_dir is not None and len(torch_dir) == len(path):
@@ -326,7 +335,10 @@ class SeamTracker:
             dirs = np.tile(np.asarray(self.p.tool_dir, dtype=np.float64), (len(pts), 1))
         dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
         seam = _Seam(stamp_ns * 1e-9 if stamp_ns else now, pts, s, dirs, float(s[-1]), int(stamp_ns), meta)
-        self._update_velocity(seam)
+        implausible = self._update_velocity(seam)
+        if implausible:
+            self._refuse_after_all(before, implausible)
+            return False
         self._seam = seam
         self._last_seam_s = now
         # the seam period from capture stamps, not arrival times: a loaded host delivers seams in
@@ -342,27 +354,35 @@ class SeamTracker:
             if st is None or not st.moving:
                 self._resume_from_hold(now)
         elif self.phase == "idle" and self._armed and self.fault is None and ready:
-            self._start_trace(now)
+            refused = self._start_trace(now)
+            if refused:
+                self._refuse_after_all(before, f"a trace on it fails the safety check ({refused}): "
+                                               "waiting for the next seam")
+                return False
         elif self.phase in ("descend", "trace") and self.p.mode == "track":
             refused = self._replan(now)
             if isinstance(refused, str):
-                # One implausible seam (a wrong measurement, a velocity it implies that would carry
-                # the plan out of the box) must not stop the cell for an operator: it is refused
-                # like a bad input, the checked plan goes on, and it does not count as fresh, so
-                # that seams which keep failing hold the arm at seam_timeout.
-                self._seam, history, self._velocity, self._last_seam_s, stamps = before
-                self._history.clear()
-                self._history.extend(history)
-                self._seam_stamps.clear()
-                self._seam_stamps.extend(stamps)
-                self.seams_used -= 1
-                self.seams_refused += 1
-                self._note(f"its re-planned trace fails the safety check ({refused})")
+                self._refuse_after_all(before, f"its re-planned trace fails the safety check ({refused})")
                 return False
             if refused:
                 self.retargets += 1
                 self._handover(seam.stamp_ns, "retarget")
         return True
+
+    def _refuse_after_all(self, before: tuple, reason: str) -> None:
+        """Undo a tracking seam that turned out implausible once used.
+
+        One wrong seam (a wrong measurement, or a velocity it implies that would carry the plan
+        out of the box) must not stop the cell for an operator: it is refused like a bad input,
+        the checked plan goes on, and it does not count as fresh, so that seams which keep
+        failing hold the arm at seam_timeout."""
+        self._seam, history, self._velocity, self._last_seam_s, stamps, self.seams_used = before
+        self._history.clear()
+        self._history.extend(history)
+        self._seam_stamps.clear()
+        self._seam_stamps.extend(stamps)
+        self.seams_refused += 1
+        self._note(reason)
 
     def _refusal(self, path, frame_id: str, meta: dict) -> str | None:
         if frame_id != ROBOT_FRAME:
@@ -391,7 +411,10 @@ class SeamTracker:
             self._clear_fault()
             self._armed = True
             if cmd == "start" and self.phase == "idle" and self._seam is not None:
-                self._start_trace(self.clock())
+                refused = self._start_trace(self.clock())
+                if refused:
+                    self._note(f"a trace on the newest seam fails the safety check ({refused}): "
+                               "waiting for the next seam")
         elif cmd == "home":
             self._clear_fault()
             self._go_home()
@@ -409,22 +432,40 @@ class SeamTracker:
         return min(self.p.seam_timeout, self.p.seam_periods * period)
 
     # ------------------------------------------------------------ planning
-    def _update_velocity(self, seam: _Seam) -> None:
-        prev = self._seam
-        if prev is None or not self._predicting():
-            self._history.clear()
-            self._history.append((seam.stamp_s, np.zeros(3)))
-            self._velocity = np.zeros(3)
-            return
-        last_t, last_x = self._history[-1]
+    def _update_velocity(self, seam: _Seam) -> str | None:
+        """Add ``seam`` to the motion history and refit the velocity; returns why the seam is
+        implausible while a trace runs (its shift implies more than ``max_work_speed``), else None."""
+        if not self._history or not self._predicting():
+            self._restart_history(seam)
+            return None
+        # shifts from the seam of the newest history entry, not from the newest seam: one that
+        # arrives out of capture order must not leave its offset in every later position
+        last_t, last_x, prev_points = self._history[-1]
         if seam.stamp_s <= last_t:
-            return
-        self._history.append((seam.stamp_s, last_x + seam_shift(prev.points, seam.points)))
+            return None
+        shift = seam_shift(prev_points, seam.points)
+        speed = float(np.linalg.norm(shift)) / (seam.stamp_s - last_t)
+        if speed > self.p.max_work_speed:
+            if self.phase in ("idle", "stopped", "homing"):
+                self._restart_history(seam)      # nothing traces it: perhaps a new part, start afresh
+                return None
+            return (f"its shift from the last seam ({np.linalg.norm(shift) * 1000:.1f} mm) implies a "
+                    f"workpiece at {speed * 1000:.0f} mm/s, above max_work_speed "
+                    f"{self.p.max_work_speed * 1000:.0f} mm/s")
+        self._history.append((seam.stamp_s, last_x + shift, seam.points))
         t = np.array([h[0] for h in self._history])
         x = np.array([h[1] for h in self._history])
-        t = t - t.mean()
-        if len(t) >= 2 and np.sum(t * t) > 0:
-            self._velocity = (t[:, None] * (x - x.mean(axis=0))).sum(axis=0) / np.sum(t * t)
+        i, j = np.triu_indices(len(t), 1)
+        dt = t[j] - t[i]
+        ok = dt > 0
+        if ok.any():
+            self._velocity = np.median((x[j] - x[i])[ok] / dt[ok, None], axis=0)
+        return None
+
+    def _restart_history(self, seam: _Seam) -> None:
+        self._history.clear()
+        self._history.append((seam.stamp_s, np.zeros(3), seam.points))
+        self._velocity = np.zeros(3)
 
     def _predicting(self) -> bool:
         return self.p.predict and self.p.mode == "track"
@@ -436,16 +477,18 @@ class SeamTracker:
             p = p + np.outer(np.asarray(t) - seam.stamp_s, self._velocity).reshape(p.shape)
         return p, d
 
-    def _start_trace(self, now: float) -> None:
+    def _start_trace(self, now: float) -> str | None:
+        """Plan and start a trace of the current seam. Returns why not, where a tracking trace
+        is refused rather than stopped (its plan fails the safety check: the next seam may not)."""
         seam = self._seam
         try:
             st = self.ctrl.state()
         except ControllerError as exc:
             self._fail(f"controller: {exc}")
-            return
+            return None
         if st.fault:
             self._fail(f"controller faulted: {st.fault}")
-            return
+            return None
         p0, d0 = self._predict(np.array([0.0]), np.array([now]))
         t_app = now + float(np.linalg.norm(p0[0] - self.p.approach * d0[0] - st.position)) / self.p.rapid_speed + 0.2
         p_app, d_app = self._predict(np.array([0.0]), np.array([t_app]))
@@ -457,8 +500,10 @@ class SeamTracker:
         try:
             self._check([approach] + rest, st.position)
         except SafetyError as exc:
+            if self.p.mode == "track":
+                return str(exc)
             self._fail(str(exc))
-            return
+            return None
         self._sent, self._sent_seqs = [], []
         self._pending = [approach]
         self._s_sent = 0.0
@@ -466,6 +511,7 @@ class SeamTracker:
         self._trace_seam_stamp = seam.stamp_ns
         self.phase = "approach"
         self._handover(seam.stamp_ns, "plan")
+        return None
 
     def _trace_plan(self, s_from: float | None, t_from: float, p_from: np.ndarray) -> list[_Planned]:
         """Moves from ``p_from`` (reached at ``t_from``) along the seam to its end, then the retreat.
@@ -710,7 +756,9 @@ class SeamTracker:
         self.fault = None
         self.phase = "idle"
         if self._held_phase == "approach" or st.fault:
-            self._start_trace(now)               # nothing of the seam done yet: plan it all again
+            refused = self._start_trace(now)     # nothing of the seam done yet: plan it all again
+            if refused:
+                self._note(f"a trace on the fresh seam fails the safety check ({refused}): waiting for the next seam")
             return
         if self._held_s is not None:
             # the arm decelerated past the last move it finished: continue from where the torch is
@@ -722,7 +770,13 @@ class SeamTracker:
         try:
             self._check(plan, st.position)
         except SafetyError as exc:
-            self._halt(str(exc))
+            # the arm is at rest: keep holding for a seam whose continuation passes (as a seam
+            # that fails while tracing is refused, not a reason to stop the cell)
+            self._halt(f"held: continuing on the fresh seam fails the safety check ({exc})")
+            self._armed = True
+            self.phase = "held"
+            self._held_after_ns = self._seam.stamp_ns
+            self.seams_refused += 1
             return
         self._sent, self._sent_seqs = [], []
         self._pending = plan

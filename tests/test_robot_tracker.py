@@ -248,7 +248,7 @@ def test_one_wild_seam_while_tracking_is_refused_and_the_trace_goes_on():
                           "robot_base", {"status": "ok"})
     assert tr.phase == "trace" and tr.fault is None
     assert tr.seams_refused == refused + 1 and tr.seams_used == used and tr.retargets == retargets
-    assert "safety check" in tr.last_note and not tr.last_note.startswith("seam refused")
+    assert "max_work_speed" in tr.last_note and not tr.last_note.startswith("seam refused")
     tips = []
     while cell.clock() < EPOCH + 60 and not tr.traces_done and tr.phase != "stopped":
         cell.step()
@@ -257,3 +257,43 @@ def test_one_wild_seam_while_tracking_is_refused_and_the_trace_goes_on():
     tips = np.array(tips)
     assert np.all(tips >= lo - 1e-9) and np.all(tips <= hi + 1e-9)
     assert np.median(cell.errors) < 1e-3
+
+
+def test_one_wrong_but_plausible_seam_does_not_set_the_workpiece_velocity():
+    """A static seam with one measurement 8 mm off (120 mm/s at 15 frames/s: below
+    max_work_speed, so it is used): the velocity estimate stays near zero, as a median of
+    slopes must, and the trace stays on the seam."""
+    cell = Cell(mode="track", noise=0.0)
+    assert cell.run(until=lambda c: c.tracker.phase == "trace" and c.tracker.progress() > 0.2)
+    tr = cell.tracker
+    while not cell.queue:
+        cell.step()
+    arrival, capture, path = cell.queue[0]
+    cell.queue[0] = (arrival, capture, path + [0.0, 0.008, 0.0])
+    used = tr.seams_used
+    speeds = []
+    while cell.clock() < EPOCH + 60 and not tr.traces_done and tr.phase != "stopped":
+        cell.step()
+        speeds.append(np.linalg.norm(tr.status()["velocity"]))
+    assert tr.traces_done == 1 and tr.fault is None and tr.seams_refused == 0 and tr.seams_used > used
+    assert max(speeds) < 2e-3                       # m/s; a least-squares slope gives ~17 mm/s
+    assert np.percentile(cell.errors, 90) < 1e-3
+
+
+def test_a_tracking_trace_that_would_leave_the_box_waits_for_a_seam_that_does_not():
+    """Tracking, a new trace is planned on every arriving seam until one passes the safety
+    check: seams whose trace leaves the box are refused (the arm does not move, the cell
+    does not stop), and the first seam inside it is traced."""
+    cell = Cell(mode="track", noise=0.0, workspace_hi=(0.5, 0.45, 0.5))   # the seam runs to x = 0.46
+    outside = np.array([0.06, 0.0, 0.0])
+    cell.base = _seam() + outside
+    start = cell.ctrl.position()
+    cell.run(seconds=2.0)
+    tr = cell.tracker
+    assert tr.phase == "idle" and tr.fault is None and tr.seams_refused >= 10
+    assert "safety check" in tr.last_note and "outside the workspace" in tr.last_note
+    np.testing.assert_allclose(cell.ctrl.position(), start, atol=1e-12)
+    cell.base = _seam()
+    assert cell.run(seconds=60.0, until=lambda c: c.tracker.traces_done >= 1)
+    assert tr.traces_done == 1 and tr.fault is None
+    assert np.percentile(cell.errors, 90) < 1e-3
