@@ -108,11 +108,14 @@ class InterfaceStage:
     widened to ``noise_slack`` noise sigmas of a distance between two rim points where the
     frame's depth noise is larger (their root sum of squares)."""
     noise_slack: float = 2.0
-    """The auto ``band`` is at least this many sigmas of the noise of a distance between two
-    rim points (``sqrt(2) k z^2``, ``k`` the frame's measured depth noise): the rim row and the
-    mutual pairs across the gap allow for it, so that noise (a stereo camera's disparity steps at
-    range) does not thin the rim to the points it pushed towards the other half. A sensor's own
-    pixel grid only (not a cloud re-gridded by a virtual camera). 0: footprint only."""
+    """A second auto ``band``, this many sigmas of the noise of a distance between two rim points
+    (``sqrt(2) k z^2``, ``k`` the frame's measured depth noise) added in quadrature to the
+    footprint band: the rim row and the mutual pairs across the gap allow for it, so that noise (a
+    stereo camera's disparity steps at range) does not thin the rim to the points it pushed
+    towards the other half. Both bands are tried and the seam with the higher confidence is kept:
+    the wide band takes in rows behind a rim that was sharp (a time-of-flight camera's, whose
+    noise is along the ray), and places that seam worse. A sensor's own pixel grid only (not a
+    cloud re-gridded by a virtual camera). 0: footprint only."""
     search_radius: float = 0.0
     """Radius (m) of the centroid-shift neighbourhood. auto: 4 x footprint, 6-15 mm."""
     max_normal_angle: float = 50.0

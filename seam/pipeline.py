@@ -275,16 +275,35 @@ class SeamExtractor:
         measured = ca, cb
         ca, cb = (drop_fill(cand, points, _pixel_mask(part.pixels, valid.shape), camera, noise_k,
                             p.interface.fill_sigma, p.interface.fill_reach) for cand, part in ((ca, a), (cb, b)))
-        band = reported = p.interface.band
-        if not band:
+        bands = [p.interface.band]
+        reported = p.interface.band
+        if not reported:
             # The rims' distances to the other half scatter with both points' depth noise
-            # (sqrt(2) sigma, sigma = k z^2; a stereo camera's disparity steps at range): the
-            # band is at least that many noise sigmas wide, or the rim row is thinned to the
-            # points the noise happened to push towards the other half.
+            # (sqrt(2) sigma, sigma = k z^2; a stereo camera's disparity steps at range): a band
+            # that many noise sigmas wide keeps the rim row from being thinned to the points the
+            # noise happened to push towards the other half. But it also takes in rows behind a
+            # rim that was sharp (a time-of-flight camera's noise is along the ray, its rims stay
+            # on their pixel), and places that seam worse: both bands are tried, the surer seam kept.
             z_seam = float(np.median(np.concatenate([a.points[:, 2], b.points[:, 2]])))
             noise = p.interface.noise_slack * np.sqrt(2.0) * noise_k * z_seam ** 2 if sensor_grid else 0.0
             reported = max(0.002, footprint)
-            band = float(np.hypot(reported, noise))
+            wide = float(np.hypot(reported, noise))
+            bands = [reported] + ([wide] if wide > 1.05 * reported else [])
+        best = None
+        for band in bands:
+            result = self._rims_to_seam(work, a, b, ca, cb, measured, band, reported, footprint, timer, meta,
+                                        dbg, fail, points, valid, noise_k)
+            if best is None or (result.ok, result.confidence or 0.0) > (best.ok, best.confidence or 0.0):
+                best = result
+        return best
+
+    def _rims_to_seam(self, work, a, b, ca, cb, measured, band: float, reported: float, footprint: float,
+                      timer, meta, dbg, fail, points, valid, noise_k) -> SeamResult:
+        """Rims, mutual pairs, centres, weld path, seam points and confidence of the two-part
+        seam, the rims taken from a row ``band`` m wide (``reported``: the band of the reported
+        seam points)."""
+        p = self.params
+        dbg["band"] = band
         rim_radius = max(0.006, 3.0 * footprint)
         ca = rim_proper(ca, rim_radius, slack=band)
         cb = rim_proper(cb, rim_radius, slack=band)

@@ -26,10 +26,11 @@ def test_a_wide_butt_gap_through_stereo_noise_is_found_within_3_mm():
     # pipeline kept only the rim points the noise had pushed towards the other plate (the band
     # was one pixel wide, the noise wider), paired too few of them across the gap and refused the
     # seam (confidence 0.37: expected_error 0.42, density 0.50), reporting only the contact
-    # route's doubt. Now 2.2 mm RMS at confidence 0.41.
+    # route's doubt. Now 2.2 mm RMS at confidence 0.41, from the noise-wide band.
     result, rms = _run(*SCENE_FOUND)
     assert result.ok, result.reason
     assert rms <= 3.0, f"path RMS {rms:.1f} mm"
+    assert result.debug["band"] > 0.004, "the footprint band's seam was kept"
 
 
 def test_a_stereo_rim_blended_into_the_gap_does_not_pull_the_path_off():
@@ -41,6 +42,19 @@ def test_a_stereo_rim_blended_into_the_gap_does_not_pull_the_path_off():
         result, rms = _run(*scene)
         assert result.ok, (scene, result.reason)
         assert rms <= 3.0, f"{scene}: path RMS {rms:.1f} mm"
+
+
+def test_a_time_of_flight_gap_with_sharp_rims_keeps_the_footprint_band():
+    # The Kinect v2 sees these plates' rims sharp, but its depth noise at range made the
+    # noise-wide band (alone, as the branch merged it) take in rows behind the rims: the seam was
+    # refused (confidence 0.27, expected_error 0.27). Both bands are tried and the surer seam is
+    # kept: here the footprint band's, 1.2 mm RMS.
+    scene = ("plates_straight", 740001, "kinect_v2")
+    result, rms = _run(*scene)
+    assert result.ok, result.reason
+    assert rms <= 2.0, f"path RMS {rms:.1f} mm"
+    footprint_band = result.debug["band"]
+    assert footprint_band <= 0.004, f"band {footprint_band * 1000:.1f} mm: not the footprint's"
 
 
 def test_both_routes_refusals_are_named():
