@@ -289,19 +289,32 @@ class SeamExtractor:
             reported = max(0.002, footprint)
             wide = float(np.hypot(reported, noise))
             bands = [reported] + ([wide] if wide > 1.05 * reported else [])
+        # Reported points: the rim proper in a stricter sense (the path uses a looser one to have
+        # samples enough), so that the row behind the rim stays out. They are the cloud's own
+        # points as measured, the fill test's pixels among them (the path rests on the rims moved
+        # onto their surfaces, without the fill): what lies within the tolerance of the joint is
+        # reported as before.
+        rim_radius = max(0.006, 3.0 * footprint)
+        strict = p.interface.rim_slack * reported
+        ra, rb = (rim_proper(c, rim_radius, slack=strict) for c in measured)
         best = None
         for band in bands:
-            result = self._rims_to_seam(work, a, b, ca, cb, measured, band, reported, footprint, timer, meta,
+            result = self._rims_to_seam(work, a, b, ca, cb, ra, rb, band, footprint, timer, meta,
                                         dbg, fail, points, valid, noise_k)
             if best is None or (result.ok, result.confidence or 0.0) > (best.ok, best.confidence or 0.0):
                 best = result
+        if best.ok:
+            # (From the reported rims: the noise-wide band holds more rows, not more normals to average.)
+            best.torch_dir = torch_directions(best.path, ra, rb, radius=max(3 * reported, 0.006), device=self.device)
+            timer.lap("torch")
+            best.timings_ms = timer.total()
         return best
 
-    def _rims_to_seam(self, work, a, b, ca, cb, measured, band: float, reported: float, footprint: float,
+    def _rims_to_seam(self, work, a, b, ca, cb, ra, rb, band: float, footprint: float,
                       timer, meta, dbg, fail, points, valid, noise_k) -> SeamResult:
         """Rims, mutual pairs, centres, weld path, seam points and confidence of the two-part
-        seam, the rims taken from a row ``band`` m wide (``reported``: the band of the reported
-        seam points)."""
+        seam (the torch directions are the caller's), the rims taken from a row ``band`` m wide;
+        ``ra``, ``rb``: the rims of the reported seam points."""
         p = self.params
         dbg["band"] = band
         rim_radius = max(0.006, 3.0 * footprint)
@@ -325,21 +338,11 @@ class SeamExtractor:
         # The seam points: rim points no farther from the weld path than the rim is, plus
         # a margin for the path's own error (the scoring tolerance is 3 mm or 1.5 px).
         margin = max(0.0015, 0.5 * footprint)
-        # Reported points: the rim proper in a stricter sense (the path used a looser one
-        # to have samples enough), so that the row behind the rim stays out.
-        strict = p.interface.rim_slack * reported
-        # They are the cloud's own points as measured, the fill test's pixels among them (the path
-        # rests on the rims moved onto their surfaces, without the fill): what lies within the
-        # tolerance of the joint is reported as before.
-        ra, rb = (rim_proper(c, rim_radius, slack=strict) for c in measured)
         seam_a = select_on_path(ra, path, local_gap, margin, self.device)
         seam_b = select_on_path(rb, path, local_gap, margin, self.device)
         seam_points = np.concatenate([ra.points[seam_a], rb.points[seam_b]]).astype(np.float64)
         side = np.concatenate([np.zeros(seam_a.sum(), np.int8), np.ones(seam_b.sum(), np.int8)])
         gap = float(np.median(local_gap))
-        # (From the reported rims: the noise-wide band holds more rows, not more normals to average.)
-        torch = torch_directions(path, ra, rb, radius=max(3 * reported, 0.006), device=self.device)
-        timer.lap("torch")
         largest = max((len(o) for o in work.objects or []), default=1)
         side_of = np.zeros(valid.size, dtype=np.int8)
         side_of[a.pixels], side_of[b.pixels] = 1, 2
@@ -355,7 +358,7 @@ class SeamExtractor:
             seen = evidence.confidence(placed=False) >= p.confidence.min_confidence
             return self._unsure(confidence, evidence.scores(), timer, meta,
                                 dbg | {"path": path, "pieces": pieces, "gap_seen": seen})
-        return SeamResult("ok", seam_points=seam_points, seam_side=side, path=path, torch_dir=torch,
+        return SeamResult("ok", seam_points=seam_points, seam_side=side, path=path,
                           length_m=length, gap_m=gap, joint=work.joint, confidence=confidence,
                           timings_ms=timer.total(), debug=dbg | {"pieces": pieces}, **meta)
 
