@@ -112,9 +112,9 @@ class InterfaceStage:
     (``sqrt(2) k z^2``, ``k`` the frame's measured depth noise) added in quadrature to the
     footprint band: the rim row and the mutual pairs across the gap allow for it, so that noise (a
     stereo camera's disparity steps at range) does not thin the rim to the points it pushed
-    towards the other half. Both bands are tried and the seam with the higher confidence is kept:
-    the wide band takes in rows behind a rim that was sharp (a time-of-flight camera's, whose
-    noise is along the ray), and places that seam worse. A sensor's own pixel grid only (not a
+    towards the other half. This band is tried first; where its seam is unsure, the footprint
+    band is tried too: the wide band takes in rows behind a rim that was sharp (a time-of-flight
+    camera's, whose noise is along the ray), which can leave a good seam unsure. A sensor's own pixel grid only (not a
     cloud re-gridded by a virtual camera). 0: footprint only."""
     search_radius: float = 0.0
     """Radius (m) of the centroid-shift neighbourhood. auto: 4 x footprint, 6-15 mm."""

@@ -283,12 +283,12 @@ class SeamExtractor:
             # that many noise sigmas wide keeps the rim row from being thinned to the points the
             # noise happened to push towards the other half. But it also takes in rows behind a
             # rim that was sharp (a time-of-flight camera's noise is along the ray, its rims stay
-            # on their pixel), and places that seam worse: both bands are tried, the surer seam kept.
+            # on their pixel), and can leave that seam unsure: then the footprint band is tried.
             z_seam = float(np.median(np.concatenate([a.points[:, 2], b.points[:, 2]])))
             noise = p.interface.noise_slack * np.sqrt(2.0) * noise_k * z_seam ** 2 if sensor_grid else 0.0
             reported = max(0.002, footprint)
             wide = float(np.hypot(reported, noise))
-            bands = [reported] + ([wide] if wide > 1.05 * reported else [])
+            bands = ([wide] if wide > 1.05 * reported else []) + [reported]
         # Reported points: the rim proper in a stricter sense (the path uses a looser one to have
         # samples enough), so that the row behind the rim stays out. They are the cloud's own
         # points as measured, the fill test's pixels among them (the path rests on the rims moved
@@ -301,8 +301,11 @@ class SeamExtractor:
         for band in bands:
             result = self._rims_to_seam(work, a, b, ca, cb, ra, rb, band, footprint, timer, meta,
                                         dbg, fail, points, valid, noise_k)
-            if best is None or (result.ok, result.confidence or 0.0) > (best.ok, best.confidence or 0.0):
+            if best is None or (result.confidence or 0.0) > (best.confidence or 0.0):
+                best = result            # (the surer refusal names the reason)
+            if result.ok:
                 best = result
+                break
         if best.ok:
             # (From the reported rims: the noise-wide band holds more rows, not more normals to average.)
             best.torch_dir = torch_directions(best.path, ra, rb, radius=max(3 * reported, 0.006), device=self.device)

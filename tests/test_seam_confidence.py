@@ -37,7 +37,10 @@ def test_confidence_is_reported_and_a_stricter_minimum_refuses():
 
     frame = render_scene("plates_straight", seed=0).frame
     lenient = SeamParams()
-    lenient = replace(lenient, confidence=replace(lenient.confidence, min_confidence=0.0))
+    # One rim band only: with the noise-wide band first, a stricter minimum would try the
+    # footprint band's seam next (its own confidence), which is not what this test is about.
+    lenient = replace(lenient, confidence=replace(lenient.confidence, min_confidence=0.0),
+                      interface=replace(lenient.interface, noise_slack=0.0))
     found = SeamExtractor(lenient)(frame)
     assert found.ok, found.reason
     out = found.to_json()

@@ -30,7 +30,7 @@ def test_a_wide_butt_gap_through_stereo_noise_is_found_within_3_mm():
     result, rms = _run(*SCENE_FOUND)
     assert result.ok, result.reason
     assert rms <= 3.0, f"path RMS {rms:.1f} mm"
-    assert result.debug["band"] > 0.004, "the footprint band's seam was kept"
+    assert result.debug["band"] > 0.004, "not the noise-wide band's seam"
 
 
 def test_a_stereo_rim_blended_into_the_gap_does_not_pull_the_path_off():
@@ -47,8 +47,8 @@ def test_a_stereo_rim_blended_into_the_gap_does_not_pull_the_path_off():
 def test_a_time_of_flight_gap_with_sharp_rims_keeps_the_footprint_band():
     # The Kinect v2 sees these plates' rims sharp, but its depth noise at range made the
     # noise-wide band (alone, as the branch merged it) take in rows behind the rims: the seam was
-    # refused (confidence 0.27, expected_error 0.27). Both bands are tried and the surer seam is
-    # kept: here the footprint band's, 1.2 mm RMS.
+    # refused (confidence 0.27, expected_error 0.27). Where the noise-wide band's seam is unsure,
+    # the footprint band is tried: here its seam, 1.2 mm RMS.
     scene = ("plates_straight", 740001, "kinect_v2")
     result, rms = _run(*scene)
     assert result.ok, result.reason
