@@ -130,7 +130,11 @@ def run_record(args: argparse.Namespace) -> int:
     keys = resolve_key_exprs(args.topics, cell)
     session = open_session(args.config, connect=args.connect, listen=args.listen)
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    # Ctrl-C and SIGTERM both end the recording (as `weldseam run` handles them): set explicitly,
+    # a recorder started from a non-interactive shell's background job inherits SIGINT ignored
+    # and would never stop on it.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     try:
         try:
             recorder = Recorder(session, args.out, cell=cell, key_exprs=keys,
@@ -153,8 +157,6 @@ def run_record(args: argparse.Namespace) -> int:
                     sys.stderr.flush()
             try:
                 stats = recorder.run(args.duration, stop, progress)
-            except KeyboardInterrupt:  # Ctrl-C is how a recording normally ends
-                stats = recorder.stats
             except OSError as exc:  # disk full, disk gone: keep what is written, say so
                 from weldseam.errors import WeldseamError
 

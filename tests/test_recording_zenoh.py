@@ -218,3 +218,19 @@ def test_pacing_follows_the_recorded_offsets_scaled_by_rate():
     now[0] = 0
     assert [m.log_time for m, late in paced(iter(msgs), 0.0, clock=clock, sleep=sleep)] == [m.log_time for m in msgs]
     assert now[0] == 0  # rate 0 never sleeps
+
+
+def test_ctrl_c_ends_a_recorder_started_with_sigint_ignored(hub, tmp_path):
+    """A recorder launched from a non-interactive shell's background job inherits SIGINT ignored
+    (POSIX shells do that to '&' jobs); Ctrl-C / SIGINT must still end it with a complete file."""
+    session, endpoint = hub
+    out = tmp_path / "background.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "weldseam", "record", str(out), "--cell", CELL,
+                             "--connect", endpoint], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    read_line_starting(proc.stderr, "recording ")
+    sent = publish_frames(session, 4, 0.01)
+    code, stdout, err = stop(proc)
+    assert code == 0, err
+    got, cut = graph_messages(out)
+    assert cut is None and [(t, d) for t, d, _ in got] == sent
