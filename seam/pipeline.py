@@ -70,13 +70,6 @@ from weldseam.seam.params import SeamParams
 EDGE_STENCIL_REACH = 6  # px: Gaussian (2) + Sobel (1) + non-maximum suppression (1), and 2 to spare
 
 
-def _pixel_mask(pixels: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """(H, W) bool image of the flat pixel indices ``pixels``."""
-    mask = np.zeros(shape[0] * shape[1], dtype=bool)
-    mask[pixels] = True
-    return mask.reshape(shape)
-
-
 class _Timer:
     def __init__(self) -> None:
         self.t0 = time.perf_counter()
@@ -270,11 +263,18 @@ class SeamExtractor:
         footprint = float(np.median(np.concatenate([a.points[:, 2], b.points[:, 2]]))) / focal
         ca = rim_candidates(a, b, normals_flat, p, footprint, self.device)
         cb = rim_candidates(b, a, normals_flat, p, footprint, self.device)
+        # The halves' pixels (1 half A, 2 half B, 0 neither): the fill test's own surfaces and the
+        # confidence's contrast term.
+        side_of = np.zeros(valid.size, dtype=np.int8)
+        side_of[a.pixels], side_of[b.pixels] = 1, 2
+        side_of = side_of.reshape(valid.shape)
+        largest = max((len(o) for o in work.objects or []), default=1)
+        share = (len(a.pixels) + len(b.pixels)) / max(largest, 1)
         # Without the pixels the sensor blended into the gap (a stereo frame's median filter), and
         # the rims on their own surfaces.
         measured = ca, cb
-        ca, cb = (drop_fill(cand, points, _pixel_mask(part.pixels, valid.shape), camera, noise_k,
-                            p.interface.fill_sigma, p.interface.fill_reach) for cand, part in ((ca, a), (cb, b)))
+        ca, cb = (drop_fill(cand, points, side_of == half, camera, noise_k,
+                            p.interface.fill_sigma, p.interface.fill_reach) for cand, half in ((ca, 1), (cb, 2)))
         bands = [p.interface.band]
         reported = p.interface.band
         if not reported:
@@ -299,8 +299,8 @@ class SeamExtractor:
         ra, rb = (rim_proper(c, rim_radius, slack=strict) for c in measured)
         best = None
         for band in bands:
-            result = self._rims_to_seam(work, a, b, ca, cb, ra, rb, band, footprint, timer, meta,
-                                        dbg, fail, points, valid, noise_k)
+            result = self._rims_to_seam(work, ca, cb, ra, rb, band, footprint, rim_radius, side_of, share,
+                                        timer, meta, dbg, fail, points, valid, noise_k)
             if best is None or (result.confidence or 0.0) > (best.confidence or 0.0):
                 best = result            # (the surer refusal names the reason)
             if result.ok:
@@ -313,14 +313,15 @@ class SeamExtractor:
             best.timings_ms = timer.total()
         return best
 
-    def _rims_to_seam(self, work, a, b, ca, cb, ra, rb, band: float, footprint: float,
-                      timer, meta, dbg, fail, points, valid, noise_k) -> SeamResult:
+    def _rims_to_seam(self, work, ca, cb, ra, rb, band: float, footprint: float, rim_radius: float,
+                      side_of: np.ndarray, share: float, timer, meta, dbg, fail, points, valid, noise_k
+                      ) -> SeamResult:
         """Rims, mutual pairs, centres, weld path, seam points and confidence of the two-part
         seam (the torch directions are the caller's), the rims taken from a row ``band`` m wide;
-        ``ra``, ``rb``: the rims of the reported seam points."""
+        ``ra``, ``rb``: the rims of the reported seam points; ``side_of (H, W)`` the halves'
+        pixels and ``share`` their share of the largest object (for the confidence)."""
         p = self.params
         dbg["band"] = band
-        rim_radius = max(0.006, 3.0 * footprint)
         ca = rim_proper(ca, rim_radius, slack=band)
         cb = rim_proper(cb, rim_radius, slack=band)
         pairs = mutual_pairs(ca, cb, p.interface.max_gap, slack=band, device=self.device)
@@ -346,13 +347,8 @@ class SeamExtractor:
         seam_points = np.concatenate([ra.points[seam_a], rb.points[seam_b]]).astype(np.float64)
         side = np.concatenate([np.zeros(seam_a.sum(), np.int8), np.ones(seam_b.sum(), np.int8)])
         gap = float(np.median(local_gap))
-        largest = max((len(o) for o in work.objects or []), default=1)
-        side_of = np.zeros(valid.size, dtype=np.int8)
-        side_of[a.pixels], side_of[b.pixels] = 1, 2
         evidence = interface_evidence(path, centres, pairs, ca, cb, local_gap, len(seam_points), footprint, p,
-                                      self.device, points, valid, noise_k,
-                                      share=(len(a.pixels) + len(b.pixels)) / max(largest, 1),
-                                      side=side_of.reshape(valid.shape), band=band)
+                                      self.device, points, valid, noise_k, share=share, side=side_of, band=band)
         confidence = evidence.confidence()
         dbg["evidence"] = evidence.to_dict()
         timer.lap("confidence")
