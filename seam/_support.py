@@ -63,8 +63,11 @@ def _support_plane(points: np.ndarray, threshold: float, iterations: int, device
     remaining = np.ones(len(points), dtype=bool)
     planes = []
     for k in range(max_planes):
-        if remaining.sum() < min_fraction * len(points):
+        left = int(remaining.sum())
+        if left < min_fraction * len(points):
             break
+        if planes and left < rival_fraction * planes[0][0]:
+            break  # no plane among the rest can hold enough pixels to be a rival: the search ends
         fit = fit_plane(points[remaining], RansacParams(distance_threshold=threshold, max_iterations=iterations,
                                                         seed=k), device=device)
         if fit.n_inliers < min_fraction * len(points):
