@@ -55,7 +55,6 @@ SEAM_RANGES: dict[str, tuple[float, float, bool]] = {
     "interface.search_radius": (0.001, 0.1, True),
     "interface.max_normal_angle": (1.0, 90.0, False),
     "interface.min_seam_length": (0.001, 2.0, False),
-    "interface.coarse_leaf": (0.001, 0.05, False),
     "interface.rim_slack": (0.05, 1.0, False),
     "interface.fill_sigma": (0.5, 20.0, True),
     "interface.noise_slack": (0.0, 10.0, False),

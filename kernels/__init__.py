@@ -7,6 +7,7 @@ keeps its device buffers between calls of similar size, and returns numpy.
 - :mod:`~weldseam.kernels.voxel_grid`: ``VoxelGrid`` / ``voxel_downsample``
 - :mod:`~weldseam.kernels.radius_search`: ``CentroidShift``, ``nearest_neighbor``, ``radius_count``
 - :mod:`~weldseam.kernels.label_proximity`: ``LabelProximity``
+- :mod:`~weldseam.kernels.facing_search`: ``FacingSearch`` (nearest across and centroid shift along, two halves)
 - :mod:`~weldseam.kernels.plane_fit`: ``PlaneFit`` (band refit and noise scale of a plane)
 - :mod:`~weldseam.kernels.plane_height`: ``PlaneHeight`` (height classes above a plane)
 - :mod:`~weldseam.kernels.normals`: ``NormalEstimation`` / ``estimate_normals``
@@ -35,7 +36,7 @@ _EXPORTS = {
     "EDGELABEL_HIGH_CURVATURE": "edges", "EDGELABEL_NAN_BOUNDARY": "edges", "EDGELABEL_OCCLUDED": "edges",
     "EDGELABEL_OCCLUDING": "edges", "EDGELABEL_RGB_CANNY": "edges", "EdgeParams": "edges", "EdgeResult": "edges",
     "OrganizedEdgeDetection": "edges", "detect_edges": "edges",
-    "LabelProximity": "label_proximity",
+    "LabelProximity": "label_proximity", "FacingSearch": "facing_search", "FacingResult": "facing_search",
     "PlaneFit": "plane_fit", "PlaneHeight": "plane_height", "PlaneHeightParams": "plane_height",
     "LineFilter": "line_filter", "LineFilterParams": "line_filter", "line_means": "line_filter",
     "LocalFitParams": "local_fit", "LocalFitResult": "local_fit", "LocalPlaneFit": "local_fit",
@@ -67,6 +68,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from weldseam.kernels.edges import (EDGELABEL_HIGH_CURVATURE, EDGELABEL_NAN_BOUNDARY, EDGELABEL_OCCLUDED,
                                         EDGELABEL_OCCLUDING, EDGELABEL_RGB_CANNY, EdgeParams, EdgeResult,
                                         OrganizedEdgeDetection, detect_edges)
+    from weldseam.kernels.facing_search import FacingResult, FacingSearch
     from weldseam.kernels.label_proximity import LabelProximity
     from weldseam.kernels.plane_fit import PlaneFit
     from weldseam.kernels.plane_height import PlaneHeight, PlaneHeightParams

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from weldseam.kernels import centroid_shift, nearest_neighbor, voxel_downsample
+from weldseam.kernels import nearest_neighbor
 
 
 
@@ -61,29 +61,26 @@ class Pairs:
     gaps: np.ndarray
 
 
-def rim_candidates(part, other, normals_flat: np.ndarray, params, footprint: float,
-                   device: str | None) -> RimCandidates:
-    pix = part.pixels
-    p = part.points
-    # Most of a half is far from the other: a coarse look at the other half's voxels
-    # (few targets per cell) finds the band near it before the exact search.
-    leaf = params.interface.coarse_leaf
-    coarse = voxel_downsample(other.points, leaf_size=leaf, device=device).centroids
-    dc, _ = nearest_neighbor(p, coarse, params.interface.max_gap + leaf, device=device)
-    band = np.isfinite(dc)
-    pix, p = pix[band], p[band]
-    d, idx = nearest_neighbor(p, other.points, params.interface.max_gap, device=device)
-    near = np.isfinite(d)
-    pix, p, d, idx = pix[near], p[near], d[near], idx[near]
-    q = other.points[idx]
+def shift_radius(params, footprint: float) -> float:
+    """The centroid-shift radius (m): ``interface.search_radius``, or four pixel footprints
+    within 6-15 mm."""
+    return params.interface.search_radius or float(np.clip(4.0 * footprint, 0.006, 0.015))
+
+
+def rim_candidates(part, other, found, normals_flat: np.ndarray, params, radius: float) -> RimCandidates:
+    """The candidates of ``part`` facing ``other`` from ``found``, its side of the facing search
+    (:class:`~weldseam.kernels.facing_search.FacingSearch` against ``other``, across
+    ``interface.max_gap``, along ``radius``): the tests of the module docstring."""
+    near = np.flatnonzero(found.index >= 0)
+    pix, p, d = part.pixels[near], part.points[near], found.distance[near]
+    q = other.points[found.index[near]]
     u = q - p
     u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-9)
     n = normals_flat[pix]
     n_ok = np.isfinite(n).all(axis=1)
     cos_max = np.cos(np.radians(params.interface.max_normal_angle))
     facing = np.where(n_ok, (n * u).sum(1) >= cos_max, False)
-    radius = params.interface.search_radius or float(np.clip(4.0 * footprint, 0.006, 0.015))
-    shift = centroid_shift(p, part.points, radius, device=device)
+    shift = found.shift[near]
     # Only where the neighbourhood is one-sided (|shift| > 0.2 r, an edge) does the shift
     # have a direction worth testing.
     shift_norm = np.linalg.norm(shift, axis=1)

@@ -123,9 +123,6 @@ class InterfaceStage:
     face it across the gap (cut faces) and are not on the interface edge (deg)."""
     min_seam_length: float = 0.02
     """A seam shorter than this (m) is no seam."""
-    coarse_leaf: float = 0.006
-    """Voxel leaf (m) of the other half's coarse copy that finds the band near it before the
-    exact search."""
     occlusion_angle: float = 18.0
     """A candidate whose nearest point of the other half lies within this angle (deg) of its
     camera ray (straight behind or in front of it) is an occlusion boundary, not a rim across

@@ -50,12 +50,12 @@ from threadpoolctl import ThreadpoolController
 
 from weldseam.cloud.frame import CameraIntrinsics, Frame
 from weldseam.cloud.pixels import dilate
-from weldseam.kernels import (EDGELABEL_HIGH_CURVATURE, EdgeParams, LabelProximity, NormalParams, PlaneFit,
-                              detect_edges, estimate_normals, nearest_neighbor, resolve_device)
+from weldseam.kernels import (EDGELABEL_HIGH_CURVATURE, EdgeParams, FacingSearch, LabelProximity, NormalParams,
+                              PlaneFit, detect_edges, estimate_normals, nearest_neighbor, resolve_device)
 from weldseam.seam._confidence import contact_confidence, interface_evidence
 from weldseam.seam._contact import find_contact, workpiece_object
 from weldseam.seam._groove import groove_marks
-from weldseam.seam._interface import drop_fill, mutual_pairs, rim_candidates, rim_proper
+from weldseam.seam._interface import drop_fill, mutual_pairs, rim_candidates, rim_proper, shift_radius
 from weldseam.seam._parts import find_workpiece
 from weldseam.seam._path import (SurfaceSamples, fit_path, gap_along, seam_centres, select_on_path,
                                  torch_directions, trim_to_pairs)
@@ -111,6 +111,7 @@ class SeamExtractor:
         self._proximity = LabelProximity(self.device)
         self._plane_height = PlaneHeight(plane_height_params(self.params.table), self.device)
         self._plane_fit = PlaneFit(self.device)
+        self._facing = FacingSearch(self.device)
         # The frame's few small products must not wake a BLAS pool: on a 2-core cell PC its
         # second, spinning thread fights the camera and robot nodes for the other core.
         self._blas = ThreadpoolController()
@@ -261,8 +262,10 @@ class SeamExtractor:
         a, b = work.parts
         # From here on the pixel footprint is the workpiece's own, not the scene's.
         footprint = float(np.median(np.concatenate([a.points[:, 2], b.points[:, 2]]))) / focal
-        ca = rim_candidates(a, b, normals_flat, p, footprint, self.device)
-        cb = rim_candidates(b, a, normals_flat, p, footprint, self.device)
+        radius = shift_radius(p, footprint)
+        fa, fb = self._facing(a.points, b.points, p.interface.max_gap, radius)
+        ca = rim_candidates(a, b, fa, normals_flat, p, radius)
+        cb = rim_candidates(b, a, fb, normals_flat, p, radius)
         # The halves' pixels (1 half A, 2 half B, 0 neither): the fill test's own surfaces and the
         # confidence's contrast term.
         side_of = np.zeros(valid.size, dtype=np.int8)
