@@ -206,12 +206,17 @@ def rim_proper(cand: RimCandidates, radius: float, slack: float) -> RimCandidate
     cell_min = np.full(len(cells), np.inf)
     np.minimum.at(cell_min, inverse, cand.distance)
     local_min = np.full(n, np.inf)
+    last = len(cells) - 1
     for dx in (-1, 0, 1):
         for dy in (-1, 0, 1):
-            for dz in (-1, 0, 1):
-                k = key + (dx * dims[1] + dy) * dims[2] + dz
-                pos = np.clip(np.searchsorted(cells, k), 0, len(cells) - 1)
-                hit = cells[pos] == k
+            # The cells dz = -1, 0, +1 of a column have consecutive keys: one search finds the
+            # first, the next two occupied cells (if any) are the only candidates for the others.
+            k = key + (dx * dims[1] + dy) * dims[2] - 1
+            start = np.searchsorted(cells, k)
+            for dz in range(3):
+                pos = np.minimum(start + dz, last)
+                hit = cells[pos] - k <= 2
+                hit &= cells[pos] >= k
                 local_min = np.where(hit, np.minimum(local_min, cell_min[pos]), local_min)
     keep = cand.distance <= local_min + slack
     return RimCandidates(points=cand.points[keep], pixels=cand.pixels[keep], normals=cand.normals[keep],
