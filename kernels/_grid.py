@@ -55,6 +55,7 @@ class GridView:
     dense: int
     tmask: wp.int64
     n: int
+    label_stride: wp.int64             # x cells between two labels' blocks (build_labelled); 0 otherwise
 
 
 @wp.kernel(enable_backward=False)
@@ -126,6 +127,25 @@ def _cell_keys(points: wp.array(dtype=wp.vec3), inv: wp.float64, lx: wp.int64, l
         if finite3(p):
             k = (((cell_coord(p[0], inv) - lx) << sx) | ((cell_coord(p[1], inv) - ly) << sy)
                  | (cell_coord(p[2], inv) - lz))
+        key[i] = k
+        val[i] = i
+        i += 1
+
+
+@wp.kernel(enable_backward=False)
+def _labelled_cell_keys(points: wp.array(dtype=wp.vec3), labels: wp.array(dtype=wp.int32), k_labels: int,
+                        inv: wp.float64, lx: wp.int64, ly: wp.int64, lz: wp.int64, stride: wp.int64, sx: wp.int64,
+                        sy: wp.int64, key: wp.array(dtype=wp.int64), val: wp.array(dtype=wp.int32), n: int,
+                        chunk: int):
+    # _cell_keys with label l's cells moved l * stride columns along x (see build_labelled).
+    i, end = chunk_span(wp.tid(), chunk, n)
+    while i < end:
+        p = points[i]
+        lab = labels[i]
+        k = wp.int64(-1)  # NaN or unlabelled points: sorted behind every cell
+        if finite3(p) and lab >= 0 and lab < k_labels:
+            k = (((cell_coord(p[0], inv) - lx + wp.int64(lab) * stride) << sx)
+                 | ((cell_coord(p[1], inv) - ly) << sy) | (cell_coord(p[2], inv) - lz))
         key[i] = k
         val[i] = i
         i += 1
@@ -210,6 +230,13 @@ def query_cell(g: GridView, q: wp.vec3) -> wp.vec3l:
 
 
 @wp.func
+def query_cell_of(g: GridView, q: wp.vec3, label: int) -> wp.vec3l:
+    """The cell of ``q`` among the points of ``label`` in a grid from ``CellGrid.build_labelled``."""
+    c = query_cell(g, q)
+    return wp.vec3l(c[0] + wp.int64(label) * g.label_stride, c[1], c[2])
+
+
+@wp.func
 def column_window(g: GridView, cx: wp.int64, cy: wp.int64, cz: wp.int64) -> wp.vec2i:
     """Sorted positions ``[a, b)`` of the cells (cx, cy, cz-1 .. cz+1)."""
     slot = column_slot(g, cx, cy)
@@ -288,14 +315,35 @@ class CellGrid(ChunkedEngine):
 
     def build(self, points: Any, h: float) -> "CellGrid":
         """Bin ``points`` (wp.array of vec3 on this device, NaN allowed) into cells of edge ``>= h``."""
-        c = self.cache
         n = int(points.shape[0])
         lo_h, hi_h, n_valid = bounding_box(self, points, n)
+        return self._bin(points, n, lo_h, hi_h, n_valid, h, None, 1, 0)
+
+    def build_labelled(self, points: Any, labels: Any, n_labels: int, n_labelled: int, h: float) -> "CellGrid":
+        """One grid holding a separate grid of each label's points (``labels`` a wp.array of int32,
+        ``0 .. n_labels-1``; others and NaN points are left out; ``n_labelled`` of them are in).
+
+        Label ``l``'s cells sit ``l * label_stride`` columns along x, two empty columns apart from
+        the next label's, so a walk of the 3 x 3 x 3 cells around ``query_cell_of(g, q, l)`` meets
+        the points of label ``l`` only: one bounding box, one sort and one column table for all the
+        labels, where a grid per label took ``n_labels`` of each."""
+        n = int(points.shape[0])
+        lo_h, hi_h, _ = bounding_box(self, points, n)
+        return self._bin(points, n, lo_h, hi_h, int(n_labelled), h, labels, max(1, int(n_labels)), 2)
+
+    def _bin(self, points: Any, n: int, lo_h: np.ndarray, hi_h: np.ndarray, n_valid: int, h: float,
+             labels: Any, n_labels: int, spacer: int) -> "CellGrid":
+        c = self.cache
         span = float(np.max(hi_h - lo_h))
-        h = max(float(h), span / float(1 << MAX_AXIS_BITS), 1e-30)
+        # (Labelled: the labels' blocks widen x, so every axis gets fewer bits: the key stays in 63.)
+        axis_bits = MAX_AXIS_BITS - (bit_width(n_labels) if labels is not None else 0)
+        h = max(float(h), span / float(1 << axis_bits), 1e-30)
         inv = 1.0 / h
         kmin = np.floor(lo_h * inv).astype(np.int64)
         kmax = np.floor(hi_h * inv).astype(np.int64) - kmin
+        stride = int(kmax[0]) + 1 + spacer if labels is not None else 0
+        if labels is not None:
+            kmax[0] = (n_labels - 1) * stride + int(kmax[0])
         bits = [bit_width(int(v)) for v in kmax]
         sy, sx = bits[2], bits[1] + bits[2]
         n_cols = ((int(kmax[0]) + 1) << bits[1])
@@ -303,8 +351,12 @@ class CellGrid(ChunkedEngine):
 
         key = c.get(self.prefix + ".key", 2 * max(n, 1), wp.int64)
         val = c.get(self.prefix + ".val", 2 * max(n, 1), wp.int32)
-        self._launch(_cell_keys, n, [points, wp.float64(inv), *(wp.int64(int(v)) for v in kmin), wp.int64(sx),
-                                     wp.int64(sy), key, val])
+        origin = [wp.int64(int(v)) for v in kmin]
+        if labels is None:
+            self._launch(_cell_keys, n, [points, wp.float64(inv), *origin, wp.int64(sx), wp.int64(sy), key, val])
+        else:
+            self._launch(_labelled_cell_keys, n, [points, labels, int(n_labels), wp.float64(inv), *origin,
+                                                  wp.int64(stride), wp.int64(sx), wp.int64(sy), key, val])
         sort_pairs(c, key, val, n, sum(bits) + 1)
         pos = c.get(self.prefix + ".pos", max(n_valid, 1), wp.vec3)
         self._launch(_gather_sorted, n_valid, [points, val, pos])
@@ -323,12 +375,13 @@ class CellGrid(ChunkedEngine):
         v.pos, v.idx, v.key = pos, val, key
         v.col_start, v.col_end, v.tkey = col_start, col_end, tkey
         v.inv = wp.float64(inv)
-        v.lx, v.ly, v.lz = (wp.int64(int(x)) for x in kmin)
+        v.lx, v.ly, v.lz = origin
         v.sx, v.sy, v.by = wp.int64(sx), wp.int64(sy), wp.int64(bits[1])
         v.xmax, v.ymax, v.zmax = (wp.int64(int(x)) for x in kmax)
         v.dense = int(dense)
         v.tmask = wp.int64(tmask)
         v.n = n_valid
+        v.label_stride = wp.int64(stride)
         self.n, self.h = n_valid, h
         self.n_cells = 0
         return self

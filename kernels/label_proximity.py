@@ -12,9 +12,11 @@ nearest-neighbour search per pair would build ``K (K - 1)`` grids and look for t
 nearest point instead of any.
 
 For each label ``b`` a cell grid of edge ``r`` (:mod:`~weldseam.kernels._grid`) over
-``b``'s points alone; every query of another label walks the 3 x 3 x 3 cells around
-it until the first point within ``r`` and, if there is one, adds one to
-``C[a, b]``. ``K`` grids and launches in all, each query stopping early; ``K <= 32``.
+``b``'s points alone, all ``K`` of them in one sorted array (``CellGrid.build_labelled``:
+one bounding box, one sort and one column table); every query walks, for each other label
+``b``, the 3 x 3 x 3 cells around it in ``b``'s grid until the first point within ``r`` and,
+if there is one, adds one to ``C[a, b]``. One grid and one launch in all, each walk
+stopping early; ``K <= 32``.
 """
 
 from __future__ import annotations
@@ -24,8 +26,8 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, as_points, to_device, to_host
-from weldseam.kernels._grid import CellGrid, GridView, column_window, query_cell
+from weldseam.kernels._arrays import ChunkedEngine, as_points, is_warp_array, to_device, to_host
+from weldseam.kernels._grid import CellGrid, GridView, column_window, query_cell_of
 from weldseam.kernels._funcs import chunk_span, finite3
 from weldseam.kernels.device import resolve_device, warp
 
@@ -46,30 +48,35 @@ def _check(radius: float, n_labels: int) -> None:
 
 @wp.kernel(enable_backward=False)
 def _reaches(g: GridView, points: wp.array(dtype=wp.vec3), labels: wp.array(dtype=wp.int32),
-             queries: wp.array(dtype=wp.int32), target: int, r2: float, k_labels: int,
-             counts: wp.array(dtype=wp.int32), n: int, chunk: int):
-    # g holds the points of label `target` only: a query of another label stops at the
-    # first of them within reach (existence, not the nearest, is what counts).
+             queries: wp.array(dtype=wp.int32), r2: float, k_labels: int, counts: wp.array(dtype=wp.int32),
+             n: int, chunk: int):
+    # g holds each label's points in a block of its own: a query walks every other label's
+    # block and stops at the first of its points within reach (existence, not the nearest,
+    # is what counts).
     i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         qi = queries[i]
         own = labels[qi]
         q = points[qi]
-        if own >= 0 and own < k_labels and own != target and finite3(q):
-            c = query_cell(g, q)
-            hit = bool(False)
-            j = int(0)
-            while j < 9 and not hit:
-                w = column_window(g, c[0] + wp.int64(j / 3 - 1), c[1] + wp.int64(j % 3 - 1), c[2])
-                k = w[0]
-                while k < w[1] and not hit:
-                    d = g.pos[k] - q
-                    if wp.dot(d, d) <= r2:
-                        hit = True
-                    k += 1
-                j += 1
-            if hit:
-                wp.atomic_add(counts, own * k_labels + target, 1)
+        if own >= 0 and own < k_labels and finite3(q):
+            target = int(0)
+            while target < k_labels:
+                if target != own:
+                    c = query_cell_of(g, q, target)
+                    hit = bool(False)
+                    j = int(0)
+                    while j < 9 and not hit:
+                        w = column_window(g, c[0] + wp.int64(j / 3 - 1), c[1] + wp.int64(j % 3 - 1), c[2])
+                        k = w[0]
+                        while k < w[1] and not hit:
+                            d = g.pos[k] - q
+                            if wp.dot(d, d) <= r2:
+                                hit = True
+                            k += 1
+                        j += 1
+                    if hit:
+                        wp.atomic_add(counts, own * k_labels + target, 1)
+                target += 1
         i += 1
 
 
@@ -102,17 +109,11 @@ class LabelProximity(ChunkedEngine):
         counts = c.zeros("counts", k * k, wp.int32)
         if n and len(qry):
             r2 = float(np.float32(radius) * np.float32(radius))
-            # One grid per label, over that label's points only: the queries of the
-            # other labels then never walk their own part's points (most of their
-            # neighbourhood), and each stops at its first hit.
-            for target in range(k):
-                members = np.flatnonzero(lab == target)
-                if len(members) == 0:
-                    continue
-                t_d = to_device(c, "targets", pts[members], wp.vec3)
-                self.grid.build(t_d, float(radius))
-                self._launch(_reaches, len(qry), [self.grid.view, p_d, l_d, q_d, target, r2, k, counts],
-                             gpu_chunk=1)
+            host = pts.numpy().reshape(-1, 3) if is_warp_array(pts) else pts
+            labelled = int(np.count_nonzero((lab >= 0) & (lab < k) & np.isfinite(host).all(axis=1)))
+            if labelled:
+                self.grid.build_labelled(p_d, l_d, k, labelled, float(radius))
+                self._launch(_reaches, len(qry), [self.grid.view, p_d, l_d, q_d, r2, k, counts], gpu_chunk=1)
         return to_host(counts).reshape(k, k).astype(np.int64)
 
 
