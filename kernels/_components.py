@@ -93,15 +93,16 @@ def iota(cache: BufferCache, n: int) -> Any:
 
 
 def rank_components(cache: BufferCache, launch: Callable, parent: Any, idx: Any, n: int, n_total: int,
-                    min_size: int, max_size: float, labels: Any, valid: Any = None, host: bool = False
-                    ) -> np.ndarray:
+                    min_size: int, max_size: float, labels: Any, valid: Any = None, host: bool = False,
+                    identity: bool = False) -> np.ndarray:
     """Write ranked labels into ``labels`` (indexed by ``idx[node]``, pre-filled with -1); return the sizes.
 
     ``launch(kernel, n, inputs)`` runs a chunked kernel; ``n_total`` bounds the original indices;
     nodes with ``valid[node] == 0`` (uint8, optional) are never a component.
     ``host`` (the CPU device's serial plan only, where device arrays are host memory): after
     the roots, select, sort and label in NumPy (the same ranks, one launch instead of ten:
-    a scan's virtual views label 17-37 small images each).
+    a scan's virtual views label 17-37 small images each). ``identity``: ``idx`` is
+    ``0 .. n-1`` (an organized image's pixels), so the labels are written in order.
     """
     c = cache
     size = c.zeros("cc.size", n, wp.int32)
@@ -110,7 +111,8 @@ def rank_components(cache: BufferCache, launch: Callable, parent: Any, idx: Any,
     launch(_roots, n, [parent, idx, size, minidx, root])
     if host:
         return _rank_on_host(parent.numpy()[:n], idx.numpy()[:n], size.numpy(), minidx.numpy(), root.numpy(),
-                             min_size, max_size, labels.numpy(), None if valid is None else valid.numpy()[:n])
+                             min_size, max_size, labels.numpy(), None if valid is None else valid.numpy()[:n],
+                             identity)
     flag = c.get("cc.flag", n, wp.int32)
     use_valid = valid is not None
     if valid is None:
@@ -133,12 +135,13 @@ def rank_components(cache: BufferCache, launch: Callable, parent: Any, idx: Any,
 
 
 def _rank_on_host(parent: np.ndarray, idx: np.ndarray, size: np.ndarray, minidx: np.ndarray, root: np.ndarray,
-                  min_size: int, max_size: float, labels: np.ndarray, valid: np.ndarray | None) -> np.ndarray:
+                  min_size: int, max_size: float, labels: np.ndarray, valid: np.ndarray | None,
+                  identity: bool = False) -> np.ndarray:
     """:func:`rank_components` after ``_roots``, in NumPy on views of the CPU device's arrays: roots
     inside the size limits (and valid), ranked by (size descending, lowest original index), as the
     kernels' sort key orders them (the keys are unique: no tie to break)."""
     n = len(parent)
-    flag = (parent == np.arange(n, dtype=parent.dtype)) & (size >= min_size)
+    flag = (parent == (idx if identity else np.arange(n, dtype=parent.dtype))) & (size >= min_size)
     flag &= size <= int(min(max_size, np.iinfo(np.int32).max))
     if valid is not None:
         flag &= valid != 0
@@ -148,5 +151,8 @@ def _rank_on_host(parent: np.ndarray, idx: np.ndarray, size: np.ndarray, minidx:
     ranked = comps[np.lexsort((minidx[comps], -size[comps].astype(np.int64)))]
     rank_of = np.full(n, -1, dtype=np.int32)
     rank_of[ranked] = np.arange(len(ranked), dtype=np.int32)
-    labels[idx] = rank_of[root]
+    if identity:
+        np.take(rank_of, root, out=labels[:n])  # (a scattered store through idx costs ~3x the gather)
+    else:
+        labels[idx] = rank_of[root]
     return size[ranked].astype(np.int32)

@@ -91,5 +91,5 @@ class _Engine(ChunkedEngine):
                                         float(prm.depth_factor), int(prm.connectivity == 8)])
         labels = c.full("labels", n, wp.int32, -1)
         sizes = rank_components(c, self._launch, parent, iota(c, n), n, n, int(prm.min_size), prm.max_size,
-                                labels, valid, host=self.device == "cpu" and not self.parallel)
+                                labels, valid, host=self.device == "cpu" and not self.parallel, identity=True)
         return to_host(labels, n).reshape(h, w), sizes
