@@ -233,15 +233,19 @@ class SeamExtractor:
         return nres.normals, (labels & EDGELABEL_HIGH_CURVATURE) != 0
 
     def _beside(self, path: np.ndarray, refused: dict) -> bool:
-        """Whether a contact line ``path`` lies where the two parts' refused seam ran (median
-        distance within ``interface.max_gap``). True when there was no refused seam, or when the
-        gap method was unsure of the joint itself (``gap_seen`` False: its confidence without
-        the expected error is below ``confidence.min_confidence``), not only of its placement."""
+        """Whether a contact line ``path`` runs along the gap of the two parts' refused seam: its
+        median distance from that seam within half the gap plus the placement tolerance
+        (``max(3 mm, 1.5 px)``, as the scoring's), so that a lap's step at one rim of the gap
+        counts and a line beside it does not (on the stereo camera's cylinders, a crease 15-17 mm
+        from a gap seen clearly took over). True when there was no refused seam, or when the gap
+        method was unsure of the joint itself (``gap_seen`` False: its confidence without the
+        expected error is below ``confidence.min_confidence``), not only of its placement."""
         candidate = refused.get("path")
         if candidate is None or len(candidate) < 2 or len(path) == 0 or not refused.get("gap_seen"):
             return True
+        reach = 0.5 * float(refused.get("gap", 0.0)) + max(0.003, 1.5 * float(refused.get("footprint", 0.0)))
         d, _ = nearest_neighbor(path, candidate, self.params.interface.max_gap, device=self.device)
-        return bool(np.median(np.where(np.isfinite(d), d, np.inf)) <= self.params.interface.max_gap)
+        return bool(np.median(np.where(np.isfinite(d), d, np.inf)) <= reach)
 
     def _smoothing(self, points: np.ndarray, object_mask: np.ndarray, focal: float) -> float:
         """Normal window (px): the parameter, or 5 mm on the objects' surface (3-10 px)."""
@@ -359,7 +363,8 @@ class SeamExtractor:
             # Seen clearly but not placeable within the tolerance: the joint is this gap.
             seen = evidence.confidence(placed=False) >= p.confidence.min_confidence
             return self._unsure(confidence, evidence.scores(), timer, meta,
-                                dbg | {"path": path, "pieces": pieces, "gap_seen": seen})
+                                dbg | {"path": path, "pieces": pieces, "gap_seen": seen, "gap": gap,
+                                       "footprint": footprint})
         return SeamResult("ok", seam_points=seam_points, seam_side=side, path=path,
                           length_m=length, gap_m=gap, joint=work.joint, confidence=confidence,
                           timings_ms=timer.total(), debug=dbg | {"pieces": pieces}, **meta)

@@ -54,6 +54,17 @@ def test_a_step_beside_the_line_only_is_no_lap():
     assert not (result.ok and rms > 5.0), f"confident wrong seam, path RMS {rms:.1f} mm"
 
 
+def test_a_crease_beside_a_gap_seen_clearly_is_no_fillet():
+    # The OAK-D sees this cylinder's two halves face each other across the cut (the gap route's
+    # evidence is sure of the joint, not of its placement), and the contact route found a crease
+    # 17 mm beside it: main's pipeline reported that as a fillet with confidence 0.99 (path RMS
+    # 18 mm). A contact line stands for a seen gap only where it runs along it.
+    _, result, rms = _run("paper_straight", 102, "oak_d")
+    assert not (result.ok and rms > 5.0), f"confident wrong seam, path RMS {rms:.1f} mm"
+    if not result.ok:
+        assert result.reason.startswith("unsure"), result.reason
+
+
 def test_the_confidence_falls_with_the_frames_depth_noise_and_the_tolerance(monkeypatch):
     from weldseam.sim import render_scene
 
