@@ -68,6 +68,24 @@ def test_random_labels_match_a_kd_tree(device):
     np.testing.assert_array_equal(got, _oracle(pts, labels, queries, 0.01, 6))
 
 
+@pytest.mark.parametrize("device", DEVICES)
+def test_labels_in_a_strip_two_cells_wide_do_not_see_each_other(device):
+    # All labels' points within two cells of the radius across x (a strip along y): each label's
+    # block in the shared grid then borders the next one's, and only the empty columns between
+    # blocks keep a walk in one label's cells from reading its neighbour's points (which do lie
+    # within reach there).
+    rng = np.random.default_rng(7)
+    for n, radius in ((150, 0.012), (300, 0.006)):
+        pts = (rng.random((n, 3)) * [2 * radius, 0.5, 0.02] + [0.0, 0.0, 1.0]).astype(np.float32)
+        labels = rng.integers(0, 4, size=n).astype(np.int32)
+        labels[labels == 3] = -1
+        queries = np.arange(n)
+        got = LabelProximity(device)(pts, labels, queries, radius, 3)
+        want = _oracle(pts, labels, queries, radius, 3)
+        assert 0 < want[want > 0].min() and want.sum() < 2 * n  # reach is met often, not always
+        np.testing.assert_array_equal(got, want)
+
+
 def test_bad_arguments_say_what_is_wrong():
     prox = LabelProximity("cpu")
     pts = np.zeros((4, 3), np.float32)
