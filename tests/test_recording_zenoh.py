@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import queue
+import shlex
 import signal
 import subprocess
 import sys
@@ -225,9 +226,12 @@ def test_ctrl_c_ends_a_recorder_started_with_sigint_ignored(hub, tmp_path):
     (POSIX shells do that to '&' jobs); Ctrl-C / SIGINT must still end it with a complete file."""
     session, endpoint = hub
     out = tmp_path / "background.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "weldseam", "record", str(out), "--cell", CELL,
-                             "--connect", endpoint], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    # A shell that ignores SIGINT and execs the recorder, as a background job does (and no
+    # preexec_fn: that forks this JAX-loaded test process instead of spawning).
+    command = " ".join(shlex.quote(a) for a in [sys.executable, "-m", "weldseam", "record", str(out),
+                                                 "--cell", CELL, "--connect", endpoint])
+    proc = subprocess.Popen(["sh", "-c", f"trap '' INT; exec {command}"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     read_line_starting(proc.stderr, "recording ")
     sent = publish_frames(session, 4, 0.01)
     code, stdout, err = stop(proc)
