@@ -201,7 +201,7 @@ class SeamExtractor:
         # edge a lap's): the joint may still be a line on the workpiece object.
         contact = self._contact(points, work, normals, support.noise_k, focal, timer, meta, dict(dbg), fail,
                                 camera, valid)
-        if contact.ok and not self._beside(contact.path, result.debug or {}):
+        if contact.ok and not self._beside(contact.path, contact.joint, result.debug or {}):
             # The two parts face each other across a gap the gap method was sure of and could not
             # place within the tolerance: that gap is the joint, and a line elsewhere does not
             # make it good.
@@ -232,18 +232,22 @@ class SeamExtractor:
         timer.lap("edges")
         return nres.normals, (labels & EDGELABEL_HIGH_CURVATURE) != 0
 
-    def _beside(self, path: np.ndarray, refused: dict) -> bool:
-        """Whether a contact line ``path`` runs along the gap of the two parts' refused seam: its
-        median distance from that seam within half the gap plus the placement tolerance
-        (``max(3 mm, 1.5 px)``, as the scoring's), so that a lap's step at one rim of the gap
-        counts and a line beside it does not (on the stereo camera's cylinders, a crease 15-17 mm
-        from a gap seen clearly took over). True when there was no refused seam, or when the gap
-        method was unsure of the joint itself (``gap_seen`` False: its confidence without the
-        expected error is below ``confidence.min_confidence``), not only of its placement."""
+    def _beside(self, path: np.ndarray, joint: str, refused: dict) -> bool:
+        """Whether a contact line ``path`` (of ``joint``) runs along the gap of the two parts'
+        refused seam: its median distance from that seam within the placement tolerance
+        (``max(3 mm, 1.5 px)``, as the scoring's), plus half the gap for a lap, whose step lies
+        at one rim of what the gap route saw as a gap. A fillet or a flush butt line claims that
+        the parts touch, which a gap seen open contradicts unless the line runs down its middle
+        (on the stereo camera's cylinders and plates, creases 5-17 mm beside a gap seen clearly
+        took over as fillets). True when there was no refused seam, or when the gap method was
+        unsure of the joint itself (``gap_seen`` False: its confidence without the expected
+        error is below ``confidence.min_confidence``), not only of its placement."""
         candidate = refused.get("path")
         if candidate is None or len(candidate) < 2 or len(path) == 0 or not refused.get("gap_seen"):
             return True
-        reach = 0.5 * float(refused.get("gap", 0.0)) + max(0.003, 1.5 * float(refused.get("footprint", 0.0)))
+        reach = max(0.003, 1.5 * float(refused.get("footprint", 0.0)))
+        if joint == "lap":
+            reach += 0.5 * float(refused.get("gap", 0.0))
         d, _ = nearest_neighbor(path, candidate, self.params.interface.max_gap, device=self.device)
         return bool(np.median(np.where(np.isfinite(d), d, np.inf)) <= reach)
 

@@ -54,12 +54,14 @@ def test_a_step_beside_the_line_only_is_no_lap():
     assert not (result.ok and rms > 5.0), f"confident wrong seam, path RMS {rms:.1f} mm"
 
 
-def test_a_crease_beside_a_gap_seen_clearly_is_no_fillet():
-    # The OAK-D sees this cylinder's two halves face each other across the cut (the gap route's
-    # evidence is sure of the joint, not of its placement), and the contact route found a crease
-    # 17 mm beside it: main's pipeline reported that as a fillet with confidence 0.99 (path RMS
-    # 18 mm). A contact line stands for a seen gap only where it runs along it.
-    _, result, rms = _run("paper_straight", 102, "oak_d")
+@pytest.mark.parametrize("family,seed", [("paper_straight", 102), ("plates_straight", 103)])
+def test_a_crease_beside_a_gap_seen_clearly_is_no_fillet(family, seed):
+    # The OAK-D sees these halves face each other across the gap (the gap route's evidence is
+    # sure of the joint, not of its placement), and the contact route found a crease beside it:
+    # main's pipeline reported a fillet 17 mm (cylinder, confidence 0.99) and 4.6 mm (plates,
+    # 0.62, path RMS 6.4 mm) from the refused seam. A touching joint's line stands for a gap
+    # seen open only where it runs down its middle.
+    _, result, rms = _run(family, seed, "oak_d")
     assert not (result.ok and rms > 5.0), f"confident wrong seam, path RMS {rms:.1f} mm"
     if not result.ok:
         assert result.reason.startswith("unsure"), result.reason
