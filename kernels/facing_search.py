@@ -31,8 +31,9 @@ import numpy as np
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, as_points, to_device, to_host
 from weldseam.kernels._funcs import FLT_MAX, chunk_span, finite3
-from weldseam.kernels._grid import CellGrid, GridView, column_window, query_cell
+from weldseam.kernels._grid import CellGrid, GridView
 from weldseam.kernels.device import resolve_device, warp
+from weldseam.kernels.radius_search import grid_walk
 
 wp = warp()
 wp.set_module_options({"enable_backward": False})  # forward-only kernels: half the code to compile
@@ -64,31 +65,10 @@ def _facing(across: GridView, along: GridView, queries: wp.array(dtype=wp.vec3),
         s = wp.vec3(0.0, 0.0, 0.0)
         cnt = int(0)
         if finite3(q):
-            c = query_cell(across, q)
-            for dx in range(-1, 2):
-                for dy in range(-1, 2):
-                    w = column_window(across, c[0] + wp.int64(dx), c[1] + wp.int64(dy), c[2])
-                    k = w[0]
-                    while k < w[1]:
-                        d = across.pos[k] - q
-                        d2 = wp.dot(d, d)
-                        j = across.idx[k]
-                        better = d2 <= g2 and (d2 < bd or (d2 == bd and j < bi))
-                        bd = wp.where(better, d2, bd)
-                        bi = wp.where(better, j, bi)
-                        k += 1
+            # (The walks of radius_search's nearest_neighbor and centroid_shift, hence their results.)
+            unused_cnt, unused_s, bd, bi = grid_walk(across, q, i, g2, 0, 0, 1)
             if bi >= 0:
-                c = query_cell(along, q)
-                for dx in range(-1, 2):
-                    for dy in range(-1, 2):
-                        w = column_window(along, c[0] + wp.int64(dx), c[1] + wp.int64(dy), c[2])
-                        k = w[0]
-                        while k < w[1]:
-                            d = along.pos[k] - q
-                            inside = wp.dot(d, d) <= r2
-                            cnt += wp.where(inside, 1, 0)
-                            s += d * wp.where(inside, 1.0, 0.0)
-                            k += 1
+                cnt, s, unused_bd, unused_bi = grid_walk(along, q, i, r2, 0, 0, 0)
         if bi >= 0:
             best_dist[i] = wp.sqrt(bd)
         else:

@@ -121,15 +121,41 @@ def _visit(g: GridView, m: int, d: wp.vec3, d2: float, inside: bool, max_nn: int
     return cnt, s, bd, bi
 
 
+@wp.func
+def grid_walk(g: GridView, q: wp.vec3, i: int, r2: float, exclude: int, max_nn: int, nearest: int):
+    """``(count, sum of offsets, best squared distance, best index)`` of the targets within
+    ``sqrt(r2)`` of the finite query ``q`` (index ``i`` for ``exclude == 1``): the 3 x 3 x 3
+    cells around it in a fixed order (columns by dx, dy; cells and targets ascending), so every
+    device and every run visits the same neighbours in the same order. The candidate test is
+    branch-free (selects): a mispredicted branch per candidate costs more than the test."""
+    cnt = int(0)
+    s = wp.vec3(0.0, 0.0, 0.0)
+    bd = float(FLT_MAX)
+    bi = int(-1)
+    c = query_cell(g, q)
+    for dx in range(-1, 2):
+        for dy in range(-1, 2):
+            w = column_window(g, c[0] + wp.int64(dx), c[1] + wp.int64(dy), c[2])
+            k = w[0]
+            while k < w[1]:
+                d = g.pos[k] - q
+                d2 = wp.dot(d, d)
+                inside = d2 <= r2
+                if exclude == 1:
+                    inside = inside and g.idx[k] != i
+                if exclude == 2:
+                    inside = inside and d2 > 0.0
+                cnt, s, bd, bi = _visit(g, k, d, d2, inside, max_nn, nearest, cnt, s, bd, bi)
+                k += 1
+    return cnt, s, bd, bi
+
+
 @wp.kernel(enable_backward=False)
 def _radius_query(g: GridView, queries: wp.array(dtype=wp.vec3), r2: float, exclude: int, max_nn: int,
                   nearest: int, count: wp.array(dtype=wp.int32), centroid: wp.array(dtype=wp.vec3),
                   shift: wp.array(dtype=wp.vec3), shift_norm: wp.array(dtype=float),
                   best_dist: wp.array(dtype=float), best_idx: wp.array(dtype=wp.int32), n: int, chunk: int):
-    # One query per element: the 3 x 3 x 3 cells around it, in a fixed order
-    # (columns by dx, dy; cells and targets ascending), so every device and every
-    # run visits the same neighbours in the same order. The candidate test is
-    # branch-free (selects): a mispredicted branch per candidate costs more than the test.
+    # One query per element (grid_walk).
     i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         q = queries[i]
@@ -138,21 +164,7 @@ def _radius_query(g: GridView, queries: wp.array(dtype=wp.vec3), r2: float, excl
         bd = float(FLT_MAX)
         bi = int(-1)
         if finite3(q):
-            c = query_cell(g, q)
-            for dx in range(-1, 2):
-                for dy in range(-1, 2):
-                    w = column_window(g, c[0] + wp.int64(dx), c[1] + wp.int64(dy), c[2])
-                    k = w[0]
-                    while k < w[1]:
-                        d = g.pos[k] - q
-                        d2 = wp.dot(d, d)
-                        inside = d2 <= r2
-                        if exclude == 1:
-                            inside = inside and g.idx[k] != i
-                        if exclude == 2:
-                            inside = inside and d2 > 0.0
-                        cnt, s, bd, bi = _visit(g, k, d, d2, inside, max_nn, nearest, cnt, s, bd, bi)
-                        k += 1
+            cnt, s, bd, bi = grid_walk(g, q, i, r2, exclude, max_nn, nearest)
         _store(i, q, cnt, s, bd, bi, count, centroid, shift, shift_norm, best_dist, best_idx)
         i += 1
 

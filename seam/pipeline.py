@@ -269,7 +269,8 @@ class SeamExtractor:
         normals_flat = normals.reshape(-1, 3)
         a, b = work.parts
         # From here on the pixel footprint is the workpiece's own, not the scene's.
-        footprint = float(np.median(np.concatenate([a.points[:, 2], b.points[:, 2]]))) / focal
+        z_seam = float(np.median(np.concatenate([a.points[:, 2], b.points[:, 2]])))
+        footprint = z_seam / focal
         radius = shift_radius(p, footprint)
         fa, fb = self._facing(a.points, b.points, p.interface.max_gap, radius)
         ca = rim_candidates(a, b, fa, normals_flat, p, radius)
@@ -295,7 +296,6 @@ class SeamExtractor:
             # noise happened to push towards the other half. But it also takes in rows behind a
             # rim that was sharp (a time-of-flight camera's noise is along the ray, its rims stay
             # on their pixel), and can leave that seam unsure: then the footprint band is tried.
-            z_seam = float(np.median(np.concatenate([a.points[:, 2], b.points[:, 2]])))
             noise = p.interface.noise_slack * np.sqrt(2.0) * noise_k * z_seam ** 2 if sensor_grid else 0.0
             reported = max(0.002, footprint)
             wide = float(np.hypot(reported, noise))
