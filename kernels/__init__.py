@@ -17,6 +17,7 @@ keeps its device buffers between calls of similar size, and returns numpy.
 - :mod:`~weldseam.kernels.organized_components`: ``OrganizedConnectedComponents`` / ``organized_components``
 - :mod:`~weldseam.kernels.local_fit`: ``LocalPlaneFit`` / ``local_plane_residual``
 - :mod:`~weldseam.kernels.line_filter`: ``LineFilter`` / ``line_means``
+- :mod:`~weldseam.kernels.spanning_tree`: ``SpanningTree`` / ``minimum_spanning_tree``
 
 Devices: ``"cpu"``, ``"cuda"``/``"cuda:N"`` or ``None`` (the first GPU if any).
 """
@@ -47,6 +48,7 @@ _EXPORTS = {
     "CentroidShiftResult": "radius_search", "centroid_shift": "radius_search", "nearest_neighbor": "radius_search", "radius_count": "radius_search",
     "RansacParams": "ransac", "RansacResult": "ransac", "fit_cylinder": "ransac", "fit_plane": "ransac",
     "fit_sphere": "ransac",
+    "SpanningTree": "spanning_tree", "minimum_spanning_tree": "spanning_tree",
     "VoxelGrid": "voxel_grid", "VoxelGridParams": "voxel_grid", "VoxelResult": "voxel_grid",
     "voxel_downsample": "voxel_grid",
 }
@@ -78,6 +80,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from weldseam.kernels.radius_search import (CentroidShift, CentroidShiftParams, CentroidShiftResult,
                                                 centroid_shift, nearest_neighbor, radius_count)
     from weldseam.kernels.ransac import RansacParams, RansacResult, fit_cylinder, fit_plane, fit_sphere
+    from weldseam.kernels.spanning_tree import SpanningTree, minimum_spanning_tree
     from weldseam.kernels.voxel_grid import VoxelGrid, VoxelGridParams, VoxelResult, voxel_downsample
 
 __all__ = [
@@ -87,8 +90,8 @@ __all__ = [
     "LineFilterParams", "LocalFitParams", "LocalFitResult", "LocalPlaneFit", "NormalEstimation",
     "NormalParams", "NormalResult", "OrganizedComponentParams", "OrganizedComponentResult",
     "OrganizedConnectedComponents", "OrganizedEdgeDetection", "PlaneFit", "PlaneHeight", "PlaneHeightParams",
-    "RansacParams", "RansacResult", "VoxelGrid",
+    "RansacParams", "RansacResult", "SpanningTree", "VoxelGrid",
     "VoxelGridParams", "VoxelResult", "centroid_shift", "cuda_available", "detect_edges", "estimate_normals", "euclidean_clusters",
-    "fit_cylinder", "fit_plane", "fit_sphere", "line_means", "local_plane_residual", "nearest_neighbor", "organized_components", "radius_count",
+    "fit_cylinder", "fit_plane", "fit_sphere", "line_means", "local_plane_residual", "minimum_spanning_tree", "nearest_neighbor", "organized_components", "radius_count",
     "resolve_device", "voxel_downsample",
 ]

@@ -4,11 +4,11 @@
    of the other half gives their midpoint; an unpaired point (the other edge is
    hidden) is moved half the measured gap across the joint, in its own tangent
    plane.
-2. Order: the samples, thinned on a 1.5 mm grid, span a minimum spanning tree;
-   edges longer than ``max_bridge`` split it; the longest branch of the largest
-   piece is the seam's backbone.
-3. Fit: samples are projected onto the backbone (arc length ``t``), averaged per
-   ``spacing`` bin, Gaussian-smoothed along ``t`` (``smoothing``), outliers beyond
+2. Order: the samples, thinned on a grid of ``max(2 spacing, 2 mm)``, span a minimum
+   spanning tree (:mod:`weldseam.kernels.spanning_tree`); edges longer than ``max_bridge``
+   split it; the longest branch of the largest piece is the seam's backbone.
+3. Fit: samples are projected onto the backbone (arc length ``t``) and fitted by a
+   Gaussian-weighted local line along ``t`` (``smoothing``), outliers beyond
    ``outlier_distance`` dropped and the fit repeated, then resampled every
    ``spacing``.
 4. Torch direction: the normalised bisector of both halves' mean surface normals
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from weldseam.kernels import nearest_neighbor, voxel_downsample
+from weldseam.kernels import minimum_spanning_tree, nearest_neighbor, voxel_downsample
 
 
 @dataclass(frozen=True)
@@ -81,12 +81,15 @@ def gap_along(path: np.ndarray, centres: np.ndarray, gaps: np.ndarray, device: s
     if len(path) * len(centres) >= 4e6:
         _, k = nearest_neighbor(path, centres, 1.0, device=device)
         return np.where(k >= 0, gaps[np.maximum(k, 0)], out)
-    d2 = ((path[:, None, :] - centres[None, :, :]) ** 2).sum(-1)
-    near = d2 <= radius * radius
-    has = near.any(axis=1)
-    if has.any():
-        table = np.where(near[has], gaps[None, :], np.nan)
-        out[has] = np.nanmedian(table, axis=1)
+    d2 = sum((path[:, None, c] - centres[None, :, c]) ** 2 for c in range(3))
+    row, col = np.nonzero(d2 <= radius * radius)
+    if len(row):
+        # Each sample's median from its near gaps sorted within the row (np.nanmedian over a
+        # NaN-padded table is the same number, at ~40x the cost: it masks every row).
+        order = np.lexsort((gaps[col], row))
+        vals = gaps[col][order]
+        rows, start, count = np.unique(row[order], return_index=True, return_counts=True)
+        out[rows] = 0.5 * (vals[start + (count - 1) // 2] + vals[start + count // 2])
     return out
 
 
@@ -99,23 +102,6 @@ def select_on_path(cand, path: np.ndarray, local_gap: np.ndarray, band: float, d
     d, k = nearest_neighbor(cand.points, path, reach, device=device)
     ok = (k >= 0)
     return ok & (d <= 0.5 * local_gap[np.maximum(k, 0)] + band)
-
-
-def _mst(nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Prim's algorithm on the complete graph: parent (m,) and edge length (m,)."""
-    m = len(nodes)
-    d2 = ((nodes[:, None, :] - nodes[None, :, :]) ** 2).sum(-1)
-    in_tree = np.zeros(m, dtype=bool)
-    best = np.full(m, np.inf)
-    parent = np.full(m, -1)
-    best[0] = 0.0
-    for _ in range(m):
-        k = int(np.argmin(np.where(in_tree, np.inf, best)))
-        in_tree[k] = True
-        closer = ~in_tree & (d2[k] < best)
-        best[closer] = d2[k][closer]
-        parent[closer] = k
-    return parent, np.sqrt(best)
 
 
 def _tree_far(adj: list[list[tuple[int, float]]], start: int) -> tuple[np.ndarray, np.ndarray]:
@@ -133,12 +119,12 @@ def _tree_far(adj: list[list[tuple[int, float]]], start: int) -> tuple[np.ndarra
     return dist, prev
 
 
-def backbone(nodes: np.ndarray, max_bridge: float) -> tuple[np.ndarray, int]:
+def backbone(nodes: np.ndarray, max_bridge: float, device: str | None = "cpu") -> tuple[np.ndarray, int]:
     """Ordered node indices of the longest branch of the largest MST piece; and the piece count."""
     m = len(nodes)
     if m < 2:
         return np.arange(m), m
-    parent, length = _mst(nodes)
+    parent, length = minimum_spanning_tree(nodes, device=device)
     adj: list[list[tuple[int, float]]] = [[] for _ in range(m)]
     for k in range(m):
         p = parent[k]
@@ -253,7 +239,7 @@ def fit_path(centres: np.ndarray, params, device: str | None, weights: np.ndarra
     if len(thin) > 2000:  # keep the O(m^2) tree small
         thin = voxel_downsample(centres.astype(np.float32), leaf_size=0.004, device=device
                                 ).centroids.astype(np.float64)
-    chain, pieces = backbone(thin, params.path.max_bridge)
+    chain, pieces = backbone(thin, params.path.max_bridge, device)
     if chain is None or len(chain) < 2:
         return np.zeros((0, 3)), 0
     poly = thin[chain]
