@@ -18,6 +18,7 @@ keeps its device buffers between calls of similar size, and returns numpy.
 - :mod:`~weldseam.kernels.local_fit`: ``LocalPlaneFit`` / ``local_plane_residual``
 - :mod:`~weldseam.kernels.line_filter`: ``LineFilter`` / ``line_means``
 - :mod:`~weldseam.kernels.spanning_tree`: ``SpanningTree`` / ``minimum_spanning_tree``
+- :mod:`~weldseam.kernels.zbuffer`: ``ZBuffer`` (a virtual camera's first surface, one-pixel hole fill)
 
 Devices: ``"cpu"``, ``"cuda"``/``"cuda:N"`` or ``None`` (the first GPU if any).
 """
@@ -49,6 +50,7 @@ _EXPORTS = {
     "RansacParams": "ransac", "RansacResult": "ransac", "fit_cylinder": "ransac", "fit_plane": "ransac",
     "fit_sphere": "ransac",
     "SpanningTree": "spanning_tree", "minimum_spanning_tree": "spanning_tree",
+    "ZBuffer": "zbuffer",
     "VoxelGrid": "voxel_grid", "VoxelGridParams": "voxel_grid", "VoxelResult": "voxel_grid",
     "voxel_downsample": "voxel_grid",
 }
@@ -81,6 +83,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
                                                 centroid_shift, nearest_neighbor, radius_count)
     from weldseam.kernels.ransac import RansacParams, RansacResult, fit_cylinder, fit_plane, fit_sphere
     from weldseam.kernels.spanning_tree import SpanningTree, minimum_spanning_tree
+    from weldseam.kernels.zbuffer import ZBuffer
     from weldseam.kernels.voxel_grid import VoxelGrid, VoxelGridParams, VoxelResult, voxel_downsample
 
 __all__ = [
@@ -91,7 +94,7 @@ __all__ = [
     "NormalParams", "NormalResult", "OrganizedComponentParams", "OrganizedComponentResult",
     "OrganizedConnectedComponents", "OrganizedEdgeDetection", "PlaneFit", "PlaneHeight", "PlaneHeightParams",
     "RansacParams", "RansacResult", "SpanningTree", "VoxelGrid",
-    "VoxelGridParams", "VoxelResult", "centroid_shift", "cuda_available", "detect_edges", "estimate_normals", "euclidean_clusters",
+    "VoxelGridParams", "VoxelResult", "ZBuffer", "centroid_shift", "cuda_available", "detect_edges", "estimate_normals", "euclidean_clusters",
     "fit_cylinder", "fit_plane", "fit_sphere", "line_means", "local_plane_residual", "minimum_spanning_tree", "nearest_neighbor", "organized_components", "radius_count",
     "resolve_device", "voxel_downsample",
 ]

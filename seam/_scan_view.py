@@ -76,6 +76,7 @@ import numpy as np
 
 from weldseam.cloud.frame import CameraIntrinsics, Frame
 from weldseam.errors import InputError
+from weldseam.kernels.zbuffer import zbuffer
 from weldseam.seam._result import SeamResult
 
 VIEWS = ("auto", "support_plane", "sensor", "origin")
@@ -402,69 +403,6 @@ class VirtualView:
     spacing_m: float
 
 
-def zbuffer(q: np.ndarray, index: np.ndarray, intr: CameraIntrinsics,
-            surface_depth: float) -> tuple[np.ndarray, np.ndarray]:
-    """First surface per pixel of the camera-frame points ``q (M, 3)``: grid (H, W, 3), owner (H*W,) of ``index``.
-
-    A pixel holds the mean of its points within ``surface_depth`` (m) behind its
-    nearest point: the surface a camera would see there, with the noise of
-    several points averaged (a merged scan holds a few per pixel), not the
-    surfaces behind it. Its owner is its nearest point.
-    """
-    k = intr
-    u = np.rint(q[:, 0] * (k.fx / q[:, 2]) + k.cx)
-    v = np.rint(q[:, 1] * (k.fy / q[:, 2]) + k.cy)
-    if len(q) and not (q[:, 2].min() > 1e-3 and u.min() >= 0 and u.max() < k.width and v.min() >= 0
-                       and v.max() < k.height):  # (a view's image spans its points: four reductions say so)
-        inside = (q[:, 2] > 1e-3) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
-        q, index, u, v = _rows(q, inside), index[inside], u[inside], v[inside]
-    pix = v.astype(np.int64) * k.width + u.astype(np.int64)
-    n_pix = k.width * k.height
-    # No sort: the nearest depth per pixel, then the points within surface_depth of it.
-    z = q[:, 2]
-    z_near = np.full(n_pix, np.inf, dtype=z.dtype)
-    np.minimum.at(z_near, pix, z)
-    z_at = z_near[pix]
-    near = z - z_at <= surface_depth
-    pix_near, q_near = pix[near], _rows(q, near)
-    count = np.bincount(pix_near, minlength=n_pix)
-    hit = np.flatnonzero(count)
-    grid = np.full((n_pix, 3), np.nan, dtype=np.float32)
-    for axis in range(3):
-        grid[hit, axis] = np.bincount(pix_near, q_near[:, axis], minlength=n_pix)[hit] / count[hit]
-    owner = np.full(n_pix, -1, dtype=np.int64)
-    nearest = z == z_at
-    owner[pix[nearest]] = index[nearest]
-    return grid.reshape(k.height, k.width, 3), owner
-
-
-def fill_single_holes(grid: np.ndarray, pixel_m: float) -> int:
-    """Fill empty pixels between two opposite valid neighbours of similar depth (in place); count filled.
-
-    Only the empty pixels are visited (flat indices into the padded grid), not every pixel of four
-    shifted copies of the image."""
-    z = grid[..., 2]
-    h, w = z.shape
-    tol = max(3.0 * pixel_m, 0.003)
-    p = np.pad(grid, ((1, 1), (1, 1), (0, 0)), constant_values=np.nan).reshape(-1, 3)
-    vv, uu = np.nonzero(~np.isfinite(z))
-    centre = (vv + 1) * (w + 2) + (uu + 1)
-    best_dz = np.full(len(centre), np.inf, dtype=np.float32)
-    fill = np.full((len(centre), 3), np.nan, dtype=np.float32)
-    pz = np.ascontiguousarray(p[:, 2])
-    for (dv, du) in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        step = dv * (w + 2) + du
-        with np.errstate(invalid="ignore"):
-            dz = np.abs(pz.take(centre - step) - pz.take(centre + step))
-            take = np.flatnonzero((dz < tol) & (dz < best_dz))
-        best_dz[take] = dz[take]
-        at = centre[take]
-        fill[take] = 0.5 * (p.take(at - step, axis=0) + p.take(at + step, axis=0))
-    done = np.flatnonzero(np.isfinite(best_dz))
-    grid[vv[done], uu[done]] = fill[done]
-    return int(len(done))
-
-
 @dataclass(frozen=True)
 class Crop:
     """The input points inside a candidate's rectangle (``index``) and the pixel their density asks for."""
@@ -536,9 +474,12 @@ def stripe_free_pixel(local: np.ndarray, pixel: float) -> float:
 
 
 def support_view(points: np.ndarray, plane: SupportPlane, cand: Candidate, crop: Crop, e1: np.ndarray,
-                 e2: np.ndarray, tilt_deg: float = 0.0, cropped: np.ndarray | None = None) -> VirtualView | None:
+                 e2: np.ndarray, tilt_deg: float = 0.0, cropped: np.ndarray | None = None,
+                 device: str | None = "cpu") -> VirtualView | None:
     """The virtual camera over ``cand`` and the organized cloud of its ``crop`` of ``points``
     (``cropped``: ``points[crop.index]`` when the caller has it, for the views of one candidate).
+    The image is the first surface of the points (:mod:`weldseam.kernels.zbuffer`) with its
+    one-pixel holes filled where the two sides have about one depth (``max(3 px, 3 mm)``).
 
     The camera looks at the rectangle's centre on the plane from ``VIRTUAL_HEIGHT_M``
     away, down the normal turned by ``tilt_deg`` about the candidate's main axis
@@ -574,8 +515,10 @@ def support_view(points: np.ndarray, plane: SupportPlane, cand: Candidate, crop:
         pixel = VIRTUAL_HEIGHT_M / f
     w, hgt = int(np.ceil((a1 - a0) * f)) + 3, int(np.ceil((b1 - b0) * f)) + 3
     intr = CameraIntrinsics(width=w, height=hgt, fx=f, fy=f, cx=float(-a0 * f + 1.0), cy=float(-b0 * f + 1.0))
-    grid, owner = zbuffer(q, idx, intr, max(SURFACE_SIGMAS * plane.sigma, SURFACE_PIXELS * pixel))
-    filled = fill_single_holes(grid, pixel)
+    views = zbuffer(device)
+    grid, owner = views(q, idx, intr.width, intr.height, intr.fx, intr.fy, intr.cx, intr.cy,
+                        max(SURFACE_SIGMAS * plane.sigma, SURFACE_PIXELS * pixel))
+    grid, filled = views.fill_single_holes(grid, max(3.0 * pixel, 0.003))
     if plane.backdrop:  # empty pixels see the virtual plane h = 0 along their rays
         vv, uu = np.nonzero(~np.isfinite(grid[..., 2]))
         rays = np.stack([(uu - intr.cx) / f, (vv - intr.cy) / f, np.ones(len(uu))], axis=1)
@@ -743,7 +686,7 @@ def extract_support_plane(points: np.ndarray, options: ScanOptions, params, devi
             if crops[k] is not None:  # the crop's points, gathered once for all views of the candidate
                 cropped[k] = points.take(crops[k].index, axis=0)
         view = None if crops[k] is None else support_view(points, plane, cands[k], crops[k], e1, e2, tilt,
-                                                          cropped[k])
+                                                          cropped[k], device)
         timer.lap("organize")
         if view is None:
             return None
