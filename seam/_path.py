@@ -86,8 +86,9 @@ def gap_along(path: np.ndarray, centres: np.ndarray, gaps: np.ndarray, device: s
     if len(row):
         # Each sample's median from its near gaps sorted within the row (np.nanmedian over a
         # NaN-padded table is the same number, at ~40x the cost: it masks every row).
-        order = np.lexsort((gaps[col], row))
-        vals = gaps[col][order]
+        near_gaps = gaps[col]
+        order = np.lexsort((near_gaps, row))
+        vals = near_gaps[order]
         rows, start, count = np.unique(row[order], return_index=True, return_counts=True)
         out[rows] = 0.5 * (vals[start + (count - 1) // 2] + vals[start + count // 2])
     return out
@@ -201,10 +202,11 @@ def _local_linear(samples: np.ndarray, t: np.ndarray, weights: np.ndarray, grid:
         g = grid[s:s + 256, None]
         dt = t[None, :] - g
         w = weights[None, :] * np.exp(-0.5 * (dt / sigma) ** 2)
-        s0, s1, s2 = w.sum(1), (w * dt).sum(1), (w * dt * dt).sum(1)
+        wdt = w * dt
+        s0, s1, s2 = w.sum(1), wdt.sum(1), (wdt * dt).sum(1)
         det = s0 * s2 - s1 * s1
         m0 = w @ samples
-        m1 = (w * dt) @ samples
+        m1 = wdt @ samples
         ok = det > 1e-12 * np.maximum(s0, 1e-30) ** 2
         a = np.where(ok[:, None], (s2[:, None] * m0 - s1[:, None] * m1) / np.where(ok, det, 1.0)[:, None],
                      m0 / np.maximum(s0, 1e-30)[:, None])
