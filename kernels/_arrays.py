@@ -15,6 +15,7 @@ small chunk on CUDA; the per-element work, and so the result, is the same.
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 import numpy as np
@@ -184,3 +185,28 @@ def to_host(arr: Any, n: int | None = None) -> np.ndarray:
     """A numpy copy (never a view of a cached buffer) of the first ``n`` rows."""
     a = arr if n is None or n == arr.shape[0] else arr[:n]
     return np.array(a.numpy(), copy=True)
+
+
+class ThreadEngines:
+    """A kernel module's shared engines, ``device -> engine``, one set per thread.
+
+    The one-shot functions (``nearest_neighbor``, ``organized_components``, ...) keep an
+    engine per device so that a stream of calls reuses its buffers; two threads calling
+    one engine would overwrite each other's buffers between a launch and its readback (two
+    extractors, one per camera, in one process). Each thread therefore gets its own
+    engines: ``get(device)`` and ``[device] = engine`` act on the calling thread's."""
+
+    def __init__(self) -> None:
+        self._local = threading.local()
+
+    def _engines(self) -> dict[str, Any]:
+        engines = getattr(self._local, "engines", None)
+        if engines is None:
+            engines = self._local.engines = {}
+        return engines
+
+    def get(self, device: str) -> Any:
+        return self._engines().get(device)
+
+    def __setitem__(self, device: str, engine: Any) -> None:
+        self._engines()[device] = engine

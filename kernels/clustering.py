@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, as_points, chunk_size, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, ThreadEngines, as_points, chunk_size, to_device, to_host
 from weldseam.kernels._components import iota, rank_components
 from weldseam.kernels._funcs import chunk_span, uf_union
 from weldseam.kernels._grid import CellGrid, GridView, cell_windows
@@ -135,7 +135,7 @@ class _Engine(ChunkedEngine):
         return ClusterResult(to_host(labels, n_all), sizes)
 
 
-_ENGINES: dict[str, _Engine] = {}
+_ENGINES = ThreadEngines()  # per device and thread
 
 
 # ----------------------------------------------------------------------------- public API

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, ThreadEngines, as_organized, to_device, to_host
 from weldseam.kernels._funcs import chunk_span, unmasked
 from weldseam.kernels.device import resolve_device, warp
 
@@ -191,7 +191,7 @@ class DepthDiscontinuities(ChunkedEngine):
         return to_host(out).astype(bool).reshape(h, w)
 
 
-_ENGINES: dict[str, DepthDiscontinuities] = {}
+_ENGINES = ThreadEngines()  # per device and thread
 
 
 def depth_discontinuities(params: DepthDiscontinuityParams, device: str | None = None) -> DepthDiscontinuities:

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, ThreadEngines, as_organized, to_device, to_host
 from weldseam.kernels._components import iota
 from weldseam.kernels._funcs import FLT_MAX, chunk_span, finite1, uf_find, uf_union
 from weldseam.kernels.device import resolve_device, warp
@@ -384,7 +384,7 @@ class _Engine(ChunkedEngine):
         return EdgeResult(to_host(labels, n).reshape(h, w), to_host(mag, n).reshape(h, w))
 
 
-_ENGINES: dict[str, _Engine] = {}
+_ENGINES = ThreadEngines()  # per device and thread
 
 
 # ----------------------------------------------------------------------------- public API

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, ThreadEngines, to_device, to_host
 from weldseam.kernels._funcs import chunk_span, finite1
 from weldseam.kernels.device import resolve_device, warp
 
@@ -124,7 +124,7 @@ class LineFilter(ChunkedEngine):
         return to_host(best, n).reshape(h, w), to_host(best_k, n).reshape(h, w)
 
 
-_ENGINES: dict[str, LineFilter] = {}
+_ENGINES = ThreadEngines()  # per device and thread
 
 
 def line_means(values: Any, params: LineFilterParams, device: str | None = "cpu") -> tuple[np.ndarray, np.ndarray]:

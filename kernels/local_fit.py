@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, ThreadEngines, as_organized, to_device, to_host
 from weldseam.kernels._funcs import chunk_span, finite3
 from weldseam.kernels.device import resolve_device, warp
 from weldseam.kernels.normals import _smallest_eigenvector
@@ -167,7 +167,7 @@ class LocalPlaneFit(ChunkedEngine):
         return LocalFitResult(to_host(res, n).reshape(h, w), to_host(nrm, n).reshape(h, w, 3))
 
 
-_ENGINES: dict[str, LocalPlaneFit] = {}
+_ENGINES = ThreadEngines()  # per device and thread
 
 
 def local_plane_residual(points: Any, mask: Any, params: LocalFitParams, device: str | None = "cpu") -> LocalFitResult:

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, as_organized, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, ThreadEngines, as_organized, to_device, to_host
 from weldseam.kernels._funcs import chunk_span, finite1, finite3
 from weldseam.kernels._grid import bounding_box
 from weldseam.kernels.device import resolve_device, warp
@@ -472,7 +472,7 @@ class _Engine(ChunkedEngine):
         return NormalResult(to_host(normals, n).reshape(h, w, 3), to_host(curvature, n).reshape(h, w))
 
 
-_ENGINES: dict[str, _Engine] = {}
+_ENGINES = ThreadEngines()  # per device and thread
 
 
 # ----------------------------------------------------------------------------- public API

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
+from weldseam.kernels._arrays import ThreadEngines
 from weldseam.kernels.device import resolve_device
 
 __all__ = ["OrganizedComponentParams", "OrganizedComponentResult", "OrganizedConnectedComponents",
@@ -68,7 +69,7 @@ class OrganizedComponentResult:
         return len(self.sizes)
 
 
-_ENGINES: dict[str, Any] = {}
+_ENGINES = ThreadEngines()  # per device and thread
 
 
 def _engine(device: str, parallel: bool | None = None) -> Any:

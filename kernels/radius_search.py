@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, as_points, chunk_size, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, ThreadEngines, as_points, chunk_size, to_device, to_host
 from weldseam.kernels._funcs import FLT_MAX, chunk_span, finite3
 from weldseam.kernels._grid import CellGrid, GridView, cell_windows, column_window, query_cell
 from weldseam.kernels.device import resolve_device, warp
@@ -304,7 +304,7 @@ class _Engine(ChunkedEngine):
         return out
 
 
-_ENGINES: dict[str, _Engine] = {}
+_ENGINES = ThreadEngines()  # per device and thread
 
 
 def _engine(device: str | None) -> _Engine:

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, as_points, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, ThreadEngines, as_points, to_device, to_host
 from weldseam.kernels._compact import flagged_positions, inclusive_scan
 from weldseam.kernels._funcs import chunk_span, finite3, unmasked
 from weldseam.kernels.device import resolve_device, warp
@@ -585,7 +585,7 @@ def _gauss_newton(kind: str, model: np.ndarray, p: np.ndarray) -> np.ndarray:
     return np.array([*pt, *ax, abs(r)])
 
 
-_ENGINES: dict[str, _Engine] = {}
+_ENGINES = ThreadEngines()  # per device and thread
 
 
 def _fit(kind: str, points: Any, normals: Any, params: RansacParams | None, mask: Any, device: str | None

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, ThreadEngines, to_device, to_host
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -96,7 +96,7 @@ class SpanningTree(ChunkedEngine):
         return to_host(parent, m).astype(np.int64), to_host(length, m)
 
 
-_ENGINES: dict[str, SpanningTree] = {}
+_ENGINES = ThreadEngines()  # per device and thread
 
 
 def minimum_spanning_tree(nodes: Any, device: str | None = "cpu") -> tuple[np.ndarray, np.ndarray]:

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, as_points, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, ThreadEngines, as_points, to_device, to_host
 from weldseam.kernels._compact import inclusive_scan
 from weldseam.kernels._grid import bounding_box
 from weldseam.kernels._funcs import cell_coord, chunk_span, finite3
@@ -596,7 +596,7 @@ class _Engine(ChunkedEngine):
                            to_host(keys, 3 * k).reshape(-1, 3))
 
 
-_ENGINES: dict[str, _Engine] = {}
+_ENGINES = ThreadEngines()  # per device and thread
 
 
 def _engine(device: str) -> _Engine:

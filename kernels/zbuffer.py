@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from weldseam.errors import InputError
-from weldseam.kernels._arrays import ChunkedEngine, to_device, to_host
+from weldseam.kernels._arrays import ChunkedEngine, ThreadEngines, to_device, to_host
 from weldseam.kernels._funcs import chunk_span, finite1
 from weldseam.kernels.device import resolve_device, warp
 
@@ -183,7 +183,7 @@ class ZBuffer(ChunkedEngine):
         return to_host(out, h * w).reshape(h, w, 3), int(filled.numpy()[0])
 
 
-_ENGINES: dict[str, ZBuffer] = {}
+_ENGINES = ThreadEngines()  # per device and thread
 
 
 def zbuffer(device: str | None = "cpu") -> ZBuffer:
