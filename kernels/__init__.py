@@ -2,7 +2,9 @@
 
 One algorithm per module, its parameters in one frozen dataclass with units and
 PCL's names and defaults. Every callable takes numpy arrays (or Warp arrays),
-keeps its device buffers between calls of similar size, and returns numpy.
+keeps its device buffers between calls of similar size, and returns numpy. The
+one-shot functions' engines are per device and thread (``_arrays.ThreadEngines``); an
+engine object (``NormalEstimation``, ``SeamExtractor``'s own) serves one thread at a time.
 
 - :mod:`~weldseam.kernels.voxel_grid`: ``VoxelGrid`` / ``voxel_downsample``
 - :mod:`~weldseam.kernels.radius_search`: ``CentroidShift``, ``nearest_neighbor``, ``radius_count``

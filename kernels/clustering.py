@@ -157,7 +157,7 @@ class EuclideanClusterExtraction:
 
 def euclidean_clusters(points: Any, params: ClusterParams | None = None, device: str | None = None
                        ) -> ClusterResult:
-    """One-shot :class:`EuclideanClusterExtraction` (buffers shared per device)."""
+    """One-shot :class:`EuclideanClusterExtraction` (buffers shared per device and thread)."""
     dev = resolve_device(device)
     eng = _ENGINES.get(dev)
     if eng is None:

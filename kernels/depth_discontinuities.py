@@ -195,7 +195,7 @@ _ENGINES = ThreadEngines()  # per device and thread
 
 
 def depth_discontinuities(params: DepthDiscontinuityParams, device: str | None = None) -> DepthDiscontinuities:
-    """The shared :class:`DepthDiscontinuities` of ``device``, set to ``params``.
+    """The shared :class:`DepthDiscontinuities` of ``device`` (and of the calling thread), set to ``params``.
 
     One engine per device, not per parameter set: the focal length changes with every
     virtual camera of a scan, and an engine per value would keep a frame's buffers

@@ -406,7 +406,7 @@ class OrganizedEdgeDetection:
 
 def detect_edges(points: Any, normals: Any, params: EdgeParams | None = None, device: str | None = None
                  ) -> EdgeResult:
-    """One-shot :class:`OrganizedEdgeDetection` (buffers shared per device)."""
+    """One-shot :class:`OrganizedEdgeDetection` (buffers shared per device and thread)."""
     dev = resolve_device(device)
     eng = _ENGINES.get(dev)
     if eng is None:

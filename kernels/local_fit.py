@@ -171,7 +171,7 @@ _ENGINES = ThreadEngines()  # per device and thread
 
 
 def local_plane_residual(points: Any, mask: Any, params: LocalFitParams, device: str | None = "cpu") -> LocalFitResult:
-    """Residual and normal of each masked pixel's local plane (module docstring); one engine per device."""
+    """Residual and normal of each masked pixel's local plane (module docstring); one engine per device and thread."""
     dev = resolve_device(device)
     eng = _ENGINES.get(dev)
     if eng is None:

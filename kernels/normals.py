@@ -498,7 +498,7 @@ class NormalEstimation:
 
 def estimate_normals(points: Any, params: NormalParams | None = None, device: str | None = None,
                      mask: Any = None) -> NormalResult:
-    """One-shot :class:`NormalEstimation` (buffers shared per device)."""
+    """One-shot :class:`NormalEstimation` (buffers shared per device and thread)."""
     dev = resolve_device(device)
     eng = _ENGINES.get(dev)
     if eng is None:

@@ -97,7 +97,7 @@ class OrganizedConnectedComponents:
 
 def organized_components(points: Any, mask: Any = None, params: OrganizedComponentParams | None = None,
                          device: str | None = None) -> OrganizedComponentResult:
-    """One-shot :class:`OrganizedConnectedComponents` (buffers shared per device)."""
+    """One-shot :class:`OrganizedConnectedComponents` (buffers shared per device and thread)."""
     dev = resolve_device(device)
     eng = _ENGINES.get(dev)
     if eng is None:

@@ -358,7 +358,7 @@ def nearest_neighbor(queries: Any, targets: Any, max_radius: float, device: str 
 
 def centroid_shift(queries: Any, targets: Any, radius: float, device: str | None = None) -> np.ndarray:
     """Shift (Q, 3) float32 from each query to the centroid of the targets within ``radius``
-    metres (0 where there are none): :class:`CentroidShift` on the per-device shared
+    metres (0 where there are none): :class:`CentroidShift` on the per-device (and thread) shared
     engine, for callers whose radius changes from frame to frame."""
     _check_radius(radius, "centroid_shift: radius")
     out = _engine(device).query(queries, targets, radius)

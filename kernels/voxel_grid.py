@@ -630,7 +630,7 @@ def voxel_downsample(points: Any, leaf_size: float = 0.005, device: str | None =
                      min_points_per_voxel: int = 1) -> VoxelResult:
     """One-shot :class:`VoxelGrid`; returns the :class:`VoxelResult` (``.centroids`` are the points).
 
-    Buffers are shared per device between calls of this function.
+    Buffers are shared per device (and thread) between calls of this function.
     """
     prm = VoxelGridParams(leaf_size, min_points_per_voxel)
     return _engine(resolve_device(device)).run(points, prm.leaf_size, int(prm.min_points_per_voxel))

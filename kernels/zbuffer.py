@@ -187,7 +187,7 @@ _ENGINES = ThreadEngines()  # per device and thread
 
 
 def zbuffer(device: str | None = "cpu") -> ZBuffer:
-    """The shared :class:`ZBuffer` of ``device`` (its buffers serve every view of every scan)."""
+    """The shared :class:`ZBuffer` of ``device`` and the calling thread (its buffers serve every view of every scan)."""
     dev = resolve_device(device)
     eng = _ENGINES.get(dev)
     if eng is None:
