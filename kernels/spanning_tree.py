@@ -11,7 +11,10 @@ The weld path's first guess is the longest branch of this tree over the voxel-th
 centre samples (``seam._path.backbone``): a few hundred nodes, at most about 2000.
 The steps depend on each other, so the kernel runs on one thread: on the CPU that is
 the compiled loop instead of ``m`` rounds of NumPy calls (~20 us each); on CUDA it
-saves the ``m`` launches a parallel argmin per step would need.
+saves the ``m`` launches a parallel argmin per step would need, but one GPU thread runs
+the ``m^2`` steps at memory latency: well under a millisecond for the usual few hundred
+nodes, tens of milliseconds at the 2000-node cap (not timed on a GPU yet; one block
+sharing the keys and reducing the argmin per step is the way to go there).
 
 Float64 throughout: on coincident or equally spaced samples a float32 key decides
 ties differently from one platform to another.
