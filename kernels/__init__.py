@@ -7,7 +7,7 @@ one-shot functions' engines are per device and thread (``_arrays.ThreadEngines``
 engine object (``NormalEstimation``, ``SeamExtractor``'s own) serves one thread at a time.
 
 - :mod:`~weldseam.kernels.voxel_grid`: ``VoxelGrid`` / ``voxel_downsample``
-- :mod:`~weldseam.kernels.radius_search`: ``CentroidShift``, ``nearest_neighbor``, ``radius_count``
+- :mod:`~weldseam.kernels.radius_search`: ``CentroidShift``, ``nearest_neighbor``, ``radius_count``, ``ring_mean``
 - :mod:`~weldseam.kernels.label_proximity`: ``LabelProximity``
 - :mod:`~weldseam.kernels.facing_search`: ``FacingSearch`` (nearest across and centroid shift along, two halves)
 - :mod:`~weldseam.kernels.plane_fit`: ``PlaneFit`` (band refit and noise scale of a plane)
@@ -49,6 +49,7 @@ _EXPORTS = {
     "estimate_normals": "normals",
     "CentroidShift": "radius_search", "CentroidShiftParams": "radius_search",
     "CentroidShiftResult": "radius_search", "centroid_shift": "radius_search", "nearest_neighbor": "radius_search", "radius_count": "radius_search",
+    "ring_mean": "radius_search",
     "RansacParams": "ransac", "RansacResult": "ransac", "fit_cylinder": "ransac", "fit_plane": "ransac",
     "fit_sphere": "ransac",
     "SpanningTree": "spanning_tree", "minimum_spanning_tree": "spanning_tree",
@@ -82,7 +83,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from weldseam.kernels.local_fit import LocalFitParams, LocalFitResult, LocalPlaneFit, local_plane_residual
     from weldseam.kernels.normals import NormalEstimation, NormalParams, NormalResult, estimate_normals
     from weldseam.kernels.radius_search import (CentroidShift, CentroidShiftParams, CentroidShiftResult,
-                                                centroid_shift, nearest_neighbor, radius_count)
+                                                centroid_shift, nearest_neighbor, radius_count, ring_mean)
     from weldseam.kernels.ransac import RansacParams, RansacResult, fit_cylinder, fit_plane, fit_sphere
     from weldseam.kernels.spanning_tree import SpanningTree, minimum_spanning_tree
     from weldseam.kernels.zbuffer import ZBuffer
@@ -98,5 +99,5 @@ __all__ = [
     "RansacParams", "RansacResult", "SpanningTree", "VoxelGrid",
     "VoxelGridParams", "VoxelResult", "ZBuffer", "centroid_shift", "cuda_available", "detect_edges", "estimate_normals", "euclidean_clusters",
     "fit_cylinder", "fit_plane", "fit_sphere", "line_means", "local_plane_residual", "minimum_spanning_tree", "nearest_neighbor", "organized_components", "radius_count",
-    "resolve_device", "voxel_downsample",
+    "resolve_device", "ring_mean", "voxel_downsample",
 ]

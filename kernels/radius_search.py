@@ -38,7 +38,7 @@ wp = warp()
 wp.set_module_options({"enable_backward": False})  # forward-only kernels: half the code to compile
 
 __all__ = ["CentroidShiftParams", "CentroidShiftResult", "CentroidShift", "nearest_neighbor",
-           "radius_count"]
+           "radius_count", "ring_mean"]
 
 BRUTE_FORCE_PAIRS = 1 << 16
 """Query-target pairs up to which a search tests every pair instead of building a grid."""
@@ -261,6 +261,66 @@ def _nan_queries(queries: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int3
         i += 1
 
 
+@wp.func
+def _ring_store(i: int, cnt: int, s: wp.vec3, count: wp.array(dtype=wp.int32), mean: wp.array(dtype=wp.vec3)):
+    count[i] = cnt
+    if cnt > 0:
+        mean[i] = s / float(cnt)
+    else:
+        mean[i] = wp.vec3(wp.nan, wp.nan, wp.nan)
+
+
+@wp.kernel(enable_backward=False)
+def _ring_mean(g: GridView, values: wp.array(dtype=wp.vec3), queries: wp.array(dtype=wp.vec3), r0sq: float,
+               r1sq: float, count: wp.array(dtype=wp.int32), mean: wp.array(dtype=wp.vec3), n: int, chunk: int):
+    # grid_walk's cells and order, summing the targets' values where r0 <= |t - q| <= r1.
+    i, end = chunk_span(wp.tid(), chunk, n)
+    while i < end:
+        q = queries[i]
+        cnt = int(0)
+        s = wp.vec3(0.0, 0.0, 0.0)
+        if finite3(q):
+            c = query_cell(g, q)
+            for dx in range(-1, 2):
+                for dy in range(-1, 2):
+                    w = column_window(g, c[0] + wp.int64(dx), c[1] + wp.int64(dy), c[2])
+                    k = w[0]
+                    while k < w[1]:
+                        d = g.pos[k] - q
+                        d2 = wp.dot(d, d)
+                        if d2 >= r0sq and d2 <= r1sq:
+                            v = values[g.idx[k]]
+                            if finite3(v):
+                                cnt += 1
+                                s += v
+                        k += 1
+        _ring_store(i, cnt, s, count, mean)
+        i += 1
+
+
+@wp.kernel(enable_backward=False)
+def _ring_mean_all(targets: wp.array(dtype=wp.vec3), values: wp.array(dtype=wp.vec3), n_targets: int,
+                   queries: wp.array(dtype=wp.vec3), r0sq: float, r1sq: float, count: wp.array(dtype=wp.int32),
+                   mean: wp.array(dtype=wp.vec3), n: int, chunk: int):
+    # _ring_mean without the grid: every target in index order (NaN targets fail both tests).
+    i, end = chunk_span(wp.tid(), chunk, n)
+    while i < end:
+        q = queries[i]
+        cnt = int(0)
+        s = wp.vec3(0.0, 0.0, 0.0)
+        if finite3(q):
+            for j in range(n_targets):
+                d = targets[j] - q
+                d2 = wp.dot(d, d)
+                if d2 >= r0sq and d2 <= r1sq:
+                    v = values[j]
+                    if finite3(v):
+                        cnt += 1
+                        s += v
+        _ring_store(i, cnt, s, count, mean)
+        i += 1
+
+
 class _Engine(ChunkedEngine):
     """Grid and output buffers of the radius search on one device."""
 
@@ -303,6 +363,25 @@ class _Engine(ChunkedEngine):
             self._launch(_radius_query, nq, [self.grid.view, q_d, r2, int(exclude), int(max_nn), int(nearest), *outs])
         return out
 
+
+    def ring_mean(self, queries: Any, targets: Any, values: Any, r_inner: float, r_outer: float
+                  ) -> tuple[Any, Any]:
+        c = self.cache
+        q_d = to_device(c, "queries", as_points(queries, "queries"), wp.vec3)
+        t_d = to_device(c, "targets", as_points(targets, "targets"), wp.vec3)
+        v_d = to_device(c, "values", as_points(values, "values"), wp.vec3)
+        nq, nt = int(q_d.shape[0]), int(t_d.shape[0])
+        if int(v_d.shape[0]) != nt:
+            raise InputError(f"ring mean: {int(v_d.shape[0])} values for {nt} targets")
+        count, mean = c.get("ring.count", nq, wp.int32), c.get("ring.mean", nq, wp.vec3)
+        r0sq = float(np.float32(r_inner) * np.float32(r_inner))
+        r1sq = float(np.float32(r_outer) * np.float32(r_outer))
+        if nq * nt <= BRUTE_FORCE_PAIRS:
+            self._launch(_ring_mean_all, nq, [t_d, v_d, nt, q_d, r0sq, r1sq, count, mean])
+        else:
+            self.grid.build(t_d, float(r_outer))
+            self._launch(_ring_mean, nq, [self.grid.view, v_d, q_d, r0sq, r1sq, count, mean])
+        return count, mean
 
 _ENGINES = ThreadEngines()  # per device and thread
 
@@ -371,6 +450,21 @@ def radius_count(queries: Any, targets: Any, radius: float, device: str | None =
     out = _engine(device).query(queries, targets, radius)
     return to_host(out["count"], out["count"].shape[0])
 
+
+
+def ring_mean(queries: Any, targets: Any, values: Any, r_inner: float, r_outer: float,
+              device: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Mean of the ``values (T, 3)`` of the targets whose distance to each query lies in
+    ``[r_inner, r_outer]`` metres (an annulus: what lies beside a query, not at it), and their
+    number: ``(count (Q,) int32, mean (Q, 3) float32)``, NaN where there are none. Targets
+    with a NaN value are left out. (The weld path's torch direction: the surface normals of
+    each half beside the joint, past the rim rows whose normals straddle the gap's edge.)"""
+    _check_radius(r_outer, "ring_mean: r_outer")
+    if not (np.isfinite(r_inner) and 0 <= r_inner <= r_outer):
+        raise InputError(f"ring_mean: r_inner must be in [0, r_outer], got {r_inner}")
+    count, mean = _engine(device).ring_mean(queries, targets, values, r_inner, r_outer)
+    n = count.shape[0]
+    return to_host(count, n), to_host(mean, n).reshape(-1, 3)
 
 def _check_radius(r: float, what: str) -> None:
     if not (np.isfinite(r) and r > 0):

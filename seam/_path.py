@@ -12,7 +12,8 @@
    ``outlier_distance`` dropped and the fit repeated, then resampled every
    ``spacing``.
 4. Torch direction: the normalised bisector of both halves' mean surface normals
-   near each path sample.
+   beside each path sample, in an annulus past the rim rows (``path.torch_skip_px``,
+   ``path.torch_ring``): the rims' own normals come from windows that straddle the gap.
 """
 
 from __future__ import annotations
@@ -21,7 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from weldseam.kernels import minimum_spanning_tree, nearest_neighbor, voxel_downsample
+from weldseam.kernels import minimum_spanning_tree, nearest_neighbor, ring_mean, voxel_downsample
+
+
+MIN_TORCH_NORMALS = 5  # normals beside a path sample that make its side's mean
 
 
 @dataclass(frozen=True)
@@ -285,17 +289,26 @@ def trim_to_pairs(path: np.ndarray, pair_centres: np.ndarray, device: str | None
     return path[lo:hi]
 
 
-def torch_directions(path: np.ndarray, edge_a, edge_b, radius: float, device: str | None) -> np.ndarray:
-    """Unit bisector of both halves' mean normals near each path sample, (K, 3)."""
+def torch_directions(path: np.ndarray, side_a, side_b, inner: float, outer: float, device: str | None
+                     ) -> np.ndarray:
+    """Unit bisector of both sides' mean surface normals beside each path sample, (K, 3).
+
+    ``side_a``, ``side_b``: :class:`SurfaceSamples` of the two halves (their points and
+    normals, NaN unknown; the same samples twice for a contact line). A side's normal at a
+    sample is the mean of its normals between ``inner`` and ``outer`` metres of it
+    (:func:`weldseam.kernels.ring_mean`): the caller puts ``inner`` past the rim rows,
+    whose normals come from windows that straddle the gap's edge (on the simulated frames
+    17-33 deg off the surface's, where the halves' own are 4-6 deg off), and ``outer`` a
+    few pixels beyond. Fewer than ``MIN_TORCH_NORMALS`` normals there give none.
+    """
     means = []
-    for e in (edge_a, edge_b):
+    for e in (side_a, side_b):
         ok = np.isfinite(e.normals).all(1)
         m = np.full((len(path), 3), np.nan)
         if ok.sum():
-            pts, nrm = e.points[ok], e.normals[ok]
-            _, idx = nearest_neighbor(path, pts, radius, device=device)
-            near = idx >= 0
-            m[near] = nrm[idx[near]]
+            count, mean = ring_mean(path, e.points[ok], e.normals[ok], inner, outer, device=device)
+            enough = count >= MIN_TORCH_NORMALS
+            m[enough] = mean[enough]
         means.append(m)
     a, b = means
     both = np.isfinite(a).all(1) & np.isfinite(b).all(1)

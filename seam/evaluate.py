@@ -26,7 +26,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from weldseam.seam.metrics import score_seam
+from weldseam.seam.metrics import score_seam, torch_error_deg
 
 WRONG_PATH_RMS_MM = 5.0  # a path this far from the joint misses it with any torch (issue 13)
 
@@ -46,6 +46,7 @@ class FamilyScore:
     path_max_mm: float = 0.0
     coverage: list[float] = field(default_factory=list)
     ms: list[float] = field(default_factory=list)
+    torch_deg: list[float] = field(default_factory=list)
     reasons: list[str] = field(default_factory=list)
     confident_wrong: int = 0
     failed_scenes: list[dict[str, Any]] = field(default_factory=list)
@@ -73,6 +74,8 @@ class FamilyScore:
             self.path_sq += (rms ** 2) * rec["path_n"]
             self.path_n += rec["path_n"]
             self.path_max_mm = max(self.path_max_mm, rec["path_max_mm"])
+        if ok and rec.get("torch_deg") is not None:
+            self.torch_deg.append(rec["torch_deg"])
         wrong = ok and not (rms <= WRONG_PATH_RMS_MM)
         self.confident_wrong += int(wrong)
         if wrong or not ok:
@@ -97,6 +100,7 @@ class FamilyScore:
             "coverage": round(float(np.mean(self.coverage)), 4) if self.coverage else 0.0,
             "failures": self.failures,
             "ms_per_frame": round(float(np.median(self.ms)), 1) if self.ms else None,
+            "torch_deg": round(float(np.median(self.torch_deg)), 2) if self.torch_deg else None,
             "reasons": sorted(set(r for r in self.reasons if r)),
             "confident_wrong": self.confident_wrong,
             "failed_scenes": list(self.failed_scenes),
@@ -107,12 +111,13 @@ def scene_record(result, truth, focal: float, footprint: float | None = None, se
                  camera: str | None = None, profile: str | None = None) -> dict[str, Any]:
     """One scene's figures (plain numbers: they cross process boundaries)."""
     s = score_seam(result.seam_points, result.path, truth, focal, footprint)
+    torch = torch_error_deg(result.path, getattr(result, "torch_dir", None), truth) if result.ok else None
     return {"seed": seed, "camera": camera, "profile": profile, "ok": bool(result.ok), "status": result.status,
             "reason": result.reason, "confidence": float(getattr(result, "confidence", 0.0)),
             "ms": float(result.timings_ms.get("total", float("nan"))), "tp": int(s.tp), "fp": int(s.fp),
             "fn": int(s.fn), "n_visible": int(s.n_visible), "coverage": float(s.coverage),
             "path_rms_mm": float(s.path_rms_mm), "path_max_mm": float(s.path_max_mm),
-            "path_n": int(len(result.path)) if result.ok else 0}
+            "path_n": int(len(result.path)) if result.ok else 0, "torch_deg": torch}
 
 
 _WORKER: dict[str, Any] = {}
@@ -191,14 +196,15 @@ PAPER_TABLE = {
 
 def format_table(rows: list[dict[str, Any]]) -> str:
     head = (f"{'family':<16} {'n':>3} {'TP':>6} {'FP':>5} {'FN':>5} {'prec':>6} {'recall':>6} {'F1':>6} "
-            f"{'rms mm':>7} {'max mm':>7} {'cover':>6} {'fail':>4} {'wrong':>5} {'ms':>7}  paper P/R")
+            f"{'rms mm':>7} {'max mm':>7} {'cover':>6} {'fail':>4} {'wrong':>5} {'torch':>5} {'ms':>7}  paper P/R")
     lines = [head, "-" * len(head)]
     for r in rows:
         paper = PAPER_TABLE.get(r["family"])
         lines.append(
             f"{r['family']:<16} {r['scenes']:>3} {r['tp']:>6} {r['fp']:>5} {r['fn']:>5} {r['precision']:>6.3f} "
             f"{r['recall']:>6.3f} {r['f1']:>6.3f} {_f(r['path_rms_mm']):>7} {_f(r['path_max_mm']):>7} "
-            f"{r['coverage']:>6.3f} {r['failures']:>4} {r.get('confident_wrong', 0):>5} {_f(r['ms_per_frame'], 1):>7}  "
+            f"{r['coverage']:>6.3f} {r['failures']:>4} {r.get('confident_wrong', 0):>5} {_f(r.get('torch_deg'), 1):>5} "
+            f"{_f(r['ms_per_frame'], 1):>7}  "
             + (f"{paper[0]:.3f}/{paper[1]:.3f}" if paper else "-"))
     return "\n".join(lines)
 

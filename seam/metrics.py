@@ -14,7 +14,10 @@ Definitions (also in the README):
 - precision = TP / (TP + FP), recall = found / visible, F1 their harmonic mean;
 - path error: distance of each 1 mm path sample to the ground-truth centre-line
   polyline; RMS and max in mm. Coverage: fraction of visible samples within
-  tolerance of the path.
+  tolerance of the path;
+- torch error: the angle (degrees) between a path sample's torch direction and the
+  ground truth's (out of the material) at the nearest centre-line sample, median over
+  the path (:func:`torch_error_deg`).
 """
 
 from __future__ import annotations
@@ -79,6 +82,22 @@ def polyline_distance(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
         proj = a[None] + t[..., None] * ab[None]
         out[s:s + 2048] = np.sqrt(((p - proj) ** 2).sum(-1).min(axis=1))
     return out
+
+
+def torch_error_deg(path: np.ndarray, torch_dir: np.ndarray, truth) -> float | None:
+    """Median angle (degrees) between the torch directions ``torch_dir (K, 3)`` of ``path (K, 3)``
+    and the ground truth's at each sample's nearest centre-line sample; None without both."""
+    path = np.asarray(path, dtype=np.float64).reshape(-1, 3)
+    tdir = np.asarray(torch_dir if torch_dir is not None else np.zeros((0, 3)), dtype=np.float64).reshape(-1, 3)
+    seams = [s for s in truth.seams if len(s.centerline)]
+    if not len(path) or len(tdir) != len(path) or not seams:
+        return None
+    centre = np.concatenate([np.asarray(s.centerline, dtype=np.float64).reshape(-1, 3) for s in seams])
+    normal = np.concatenate([np.asarray(s.torch_dir, dtype=np.float64).reshape(-1, 3) for s in seams])
+    _, i = _nearest(path, centre)
+    unit = tdir / np.maximum(np.linalg.norm(tdir, axis=1, keepdims=True), 1e-12)
+    cos = np.clip((unit * normal[i]).sum(1) / np.maximum(np.linalg.norm(normal[i], axis=1), 1e-12), -1.0, 1.0)
+    return float(np.degrees(np.median(np.arccos(cos))))
 
 
 def score_seam(seam_points: np.ndarray, path: np.ndarray, truth, focal: float,

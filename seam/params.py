@@ -162,6 +162,11 @@ class PathStage:
     """Gaps in the seam up to this length (m) are bridged; longer ones split it."""
     outlier_distance: float = 0.004
     """Centre samples farther than this from the smoothed path are outliers (m)."""
+    torch_skip_px: float = 3.0
+    """The torch direction's normals start this many pixel footprints beyond half the gap
+    from the path: the rim rows' normals, whose windows straddle the gap's edge, stay out."""
+    torch_ring: float = 0.008
+    """...and reach this far beyond that (m): the surface of each half beside the joint."""
 
 
 @dataclass(frozen=True)

@@ -318,8 +318,12 @@ class SeamExtractor:
                 best = result
                 break
         if best.ok:
-            # (From the reported rims: the noise-wide band holds more rows, not more normals to average.)
-            best.torch_dir = torch_directions(best.path, ra, rb, radius=max(3 * reported, 0.006), device=self.device)
+            # From the halves' own surfaces beside the joint, not from the rims' normals.
+            inner = 0.5 * (best.gap_m or 0.0) + p.path.torch_skip_px * footprint
+            best.torch_dir = torch_directions(best.path, *(SurfaceSamples(h.points, normals_flat[h.pixels])
+                                                           for h in (a, b)),
+                                              inner=inner, outer=inner + max(p.path.torch_ring, 2.0 * footprint),
+                                              device=self.device)
             timer.lap("torch")
             best.timings_ms = timer.total()
         return best
@@ -411,7 +415,7 @@ class SeamExtractor:
         seam_points = line_points[near]
         # Torch direction: the mean surface normal around the contact line, both "halves" alike.
         side = SurfaceSamples(seam_points, normals.reshape(-1, 3)[line.pixels][near])
-        torch = torch_directions(path, side, side, radius=max(3 * margin, 0.006), device=self.device)
+        torch = torch_directions(path, side, side, inner=0.0, outer=max(3 * margin, 0.006), device=self.device)
         length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
         timer.lap("path")
         dbg["centres"] = line.marks

@@ -100,3 +100,17 @@ def test_eval_lists_failed_scenes_and_counts_confident_wrong_seams():
     text = format_failures([row])
     assert "seed    11" in text and "seed    12" in text and "do not face each other" in text
     assert format_failures([FamilyScore("x").row()]) == ""
+
+
+def test_torch_error_is_the_median_angle_to_the_true_torch_direction():
+    from weldseam.seam.metrics import torch_error_deg
+
+    x = np.linspace(-0.05, 0.05, 101)
+    centre = np.stack([x, np.zeros_like(x), np.ones_like(x)], axis=1)
+    truth = SimpleNamespace(seams=[SimpleNamespace(centerline=centre, torch_dir=np.tile([0.0, 0.0, -1.0], (101, 1)))])
+    path = centre[::2] + [0.0, 0.001, 0.0]
+    tilt = np.radians(np.where(np.arange(len(path)) < 40, 10.0, 30.0))    # 40 of 51 samples 10 deg off
+    torch = np.stack([np.sin(tilt), np.zeros_like(tilt), -np.cos(tilt)], axis=1) * 3.0  # any length
+    assert torch_error_deg(path, torch, truth) == pytest.approx(10.0, abs=1e-6)
+    assert torch_error_deg(path, -torch, truth) == pytest.approx(170.0, abs=1e-6)  # into the material
+    assert torch_error_deg(path, torch[:-1], truth) is None                       # not one per sample
