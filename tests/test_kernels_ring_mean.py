@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from weldseam.errors import InputError
+from weldseam.kernels import ring_mean
+
 
 @pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=pytest.mark.cuda)])
 @pytest.mark.parametrize("n_targets", [300, 20000])  # pair by pair, and through the grid
 def test_ring_mean_averages_the_values_of_the_targets_in_the_annulus(device, n_targets):
-    from weldseam.kernels import ring_mean
-
     rng = np.random.default_rng(5)
     targets = (rng.random((n_targets, 3)) * 0.1).astype(np.float32)
     values = rng.standard_normal((n_targets, 3)).astype(np.float32)
@@ -31,8 +32,5 @@ def test_ring_mean_averages_the_values_of_the_targets_in_the_annulus(device, n_t
 
 
 def test_ring_mean_needs_an_inner_radius_inside_the_outer():
-    from weldseam.errors import InputError
-    from weldseam.kernels import ring_mean
-
     with pytest.raises(InputError, match="r_inner"):
         ring_mean(np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), 0.02, 0.01)

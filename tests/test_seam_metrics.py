@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from weldseam.seam.evaluate import FamilyScore, format_failures
-from weldseam.seam.metrics import polyline_distance, sample_tolerance, score_seam
+from weldseam.seam.metrics import polyline_distance, sample_tolerance, score_seam, torch_error_deg
 from weldseam.seam.pipeline import SeamResult
 
 
@@ -103,8 +103,6 @@ def test_eval_lists_failed_scenes_and_counts_confident_wrong_seams():
 
 
 def test_torch_error_is_the_median_angle_to_the_true_torch_direction():
-    from weldseam.seam.metrics import torch_error_deg
-
     x = np.linspace(-0.05, 0.05, 101)
     centre = np.stack([x, np.zeros_like(x), np.ones_like(x)], axis=1)
     truth = SimpleNamespace(seams=[SimpleNamespace(centerline=centre, torch_dir=np.tile([0.0, 0.0, -1.0], (101, 1)))])
