@@ -413,9 +413,12 @@ class SeamExtractor:
         d, _ = nearest_neighbor(line_points, path, margin, device=self.device)
         near = np.isfinite(d)
         seam_points = line_points[near]
-        # Torch direction: the mean surface normal around the contact line, both "halves" alike.
-        side = SurfaceSamples(seam_points, normals.reshape(-1, 3)[line.pixels][near])
-        torch = torch_directions(path, side, side, inner=0.0, outer=max(3 * margin, 0.006), device=self.device)
+        # Torch direction: the mean surface normal of the object around the contact line, past the
+        # line's own pixels (whose normals straddle the crease or the step), both "halves" alike.
+        inner = p.path.torch_skip_px * footprint
+        side = SurfaceSamples(flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj])
+        torch = torch_directions(path, side, side, inner=inner, outer=inner + max(p.path.torch_ring, 2.0 * footprint),
+                                 device=self.device)
         length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
         timer.lap("path")
         dbg["centres"] = line.marks
