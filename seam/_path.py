@@ -289,6 +289,50 @@ def trim_to_pairs(path: np.ndarray, pair_centres: np.ndarray, device: str | None
     return path[lo:hi]
 
 
+def either_side(path: np.ndarray, points: np.ndarray, normals: np.ndarray, reach: float, device: str | None
+                ) -> tuple[SurfaceSamples, SurfaceSamples]:
+    """The surface samples ``points (n, 3)``, ``normals (n, 3)`` within ``reach`` of a line
+    ``path (K, 3)`` split by the side of it they lie on as a camera at the origin sees the line:
+    the sign of ``(q - p_k) . (t_k x p_k)`` at the nearest path sample ``p_k`` (tangent ``t_k``).
+    A contact line has a surface on each side (a fillet's two faces, a lap's two plates)."""
+    _, k = nearest_neighbor(points, path, reach, device=device)
+    near = k >= 0
+    q, nrm, k = points[near], normals[near], k[near]
+    tangent = np.gradient(path, axis=0) if len(path) > 1 else np.zeros_like(path)
+    across = np.cross(tangent, path)
+    right = ((q - path[k]) * across[k]).sum(1) > 0
+    return SurfaceSamples(q[right], nrm[right]), SurfaceSamples(q[~right], nrm[~right])
+
+
+def step_torch(path: np.ndarray, side_a: SurfaceSamples, side_b: SurfaceSamples, inner: float, outer: float,
+               device: str | None) -> np.ndarray:
+    """Torch directions (K, 3) along a lap joint's step: 45 deg between the lower plate's normal
+    ``n`` and the upper plate's edge face, whose outward normal is ``u``, the direction across
+    the line in the lower plate's plane towards the lower plate: ``(n + u) / |n + u|``.
+
+    ``side_a``, ``side_b``: the surfaces either side of the line (:func:`either_side`); the
+    lower plate is the side whose points lie lower along the plates' normal. The edge face
+    itself is a few pixels at most (a plate's thickness), so its normal is built, not measured."""
+    normal = [torch_directions(path, side, side, inner, outer, device) for side in (side_a, side_b)]
+    both = normal[0] + normal[1]
+    up = both / np.maximum(np.linalg.norm(both, axis=1, keepdims=True), 1e-9)
+    tangent = np.gradient(path, axis=0) if len(path) > 1 else np.zeros_like(path)
+    across = np.cross(tangent, up)
+    across /= np.maximum(np.linalg.norm(across, axis=1, keepdims=True), 1e-9)
+    height, side_of = [], []
+    for side in (side_a, side_b):
+        _, k = nearest_neighbor(side.points, path, outer, device=device) if len(side.points) else (None, np.zeros(0, int))
+        near = k >= 0
+        d = side.points[near] - path[k[near]]
+        height.append(float(np.median((d * up[k[near]]).sum(1))) if near.any() else np.nan)
+        side_of.append(float(np.median((d * across[k[near]]).sum(1))) if near.any() else np.nan)
+    if not np.isfinite(height).all():
+        return up
+    lower = int(np.argmin(height))
+    out = normal[lower] + np.sign(side_of[lower]) * across
+    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-9)
+
+
 def torch_directions(path: np.ndarray, side_a, side_b, inner: float, outer: float, device: str | None
                      ) -> np.ndarray:
     """Unit bisector of both sides' mean surface normals beside each path sample, (K, 3).

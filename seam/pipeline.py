@@ -57,8 +57,8 @@ from weldseam.seam._contact import find_contact, workpiece_object
 from weldseam.seam._groove import groove_marks
 from weldseam.seam._interface import drop_fill, mutual_pairs, rim_candidates, rim_proper, shift_radius
 from weldseam.seam._parts import find_workpiece
-from weldseam.seam._path import (SurfaceSamples, fit_path, gap_along, seam_centres, select_on_path,
-                                 torch_directions, trim_to_pairs)
+from weldseam.seam._path import (SurfaceSamples, either_side, fit_path, gap_along, seam_centres, select_on_path,
+                                 step_torch, torch_directions, trim_to_pairs)
 from weldseam.seam._result import SeamResult  # its home since the cycle with _scan_view was cut; re-exported here
 from weldseam.seam._roi import workpiece_roi
 from weldseam.kernels.plane_height import PlaneHeight
@@ -413,12 +413,6 @@ class SeamExtractor:
         d, _ = nearest_neighbor(line_points, path, margin, device=self.device)
         near = np.isfinite(d)
         seam_points = line_points[near]
-        # Torch direction: the mean surface normal of the object around the contact line, past the
-        # line's own pixels (whose normals straddle the crease or the step), both "halves" alike.
-        inner = p.path.torch_skip_px * footprint
-        side = SurfaceSamples(flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj])
-        torch = torch_directions(path, side, side, inner=inner, outer=inner + max(p.path.torch_ring, 2.0 * footprint),
-                                 device=self.device)
         length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
         timer.lap("path")
         dbg["centres"] = line.marks
@@ -427,6 +421,16 @@ class SeamExtractor:
         timer.lap("confidence")
         if confidence < p.confidence.min_confidence:
             return self._unsure(confidence, scores, timer, meta, dbg | {"path": path})
+        # Torch direction: the bisector of the object's mean surface normals either side of the
+        # contact line (left and right of it as the camera sees it: a fillet's two faces, a lap's
+        # two plates), past the line's own pixels, whose normals straddle the crease or the step.
+        # A lap's torch is built from the plates (its edge face is a plate's thickness: too few pixels).
+        inner = p.path.torch_skip_px * footprint
+        outer = inner + max(p.path.torch_ring, 2.0 * footprint)
+        sides = either_side(path, flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj], outer, self.device)
+        torch = (step_torch if (joint or line.kind) == "lap" else torch_directions)(
+            path, *sides, inner=inner, outer=outer, device=self.device)
+        timer.lap("torch")
         return SeamResult("ok", seam_points=seam_points, seam_side=np.zeros(len(seam_points), np.int8),
                           path=path, torch_dir=torch, length_m=length, gap_m=0.0, joint=joint or line.kind,
                           confidence=confidence, timings_ms=timer.total(), debug=dbg, **meta)
