@@ -289,6 +289,14 @@ def trim_to_pairs(path: np.ndarray, pair_centres: np.ndarray, device: str | None
     return path[lo:hi]
 
 
+def torch_annulus(params, beyond: float, footprint: float) -> tuple[float, float]:
+    """``(inner, outer)`` radii (m) of the torch directions' annulus around the path:
+    ``path.torch_skip_px`` pixel footprints past ``beyond`` (half the gap; 0 for a contact
+    line), ``path.torch_ring`` wide (at least two pixels)."""
+    inner = beyond + params.path.torch_skip_px * footprint
+    return inner, inner + max(params.path.torch_ring, 2.0 * footprint)
+
+
 def either_side(path: np.ndarray, points: np.ndarray, normals: np.ndarray, reach: float, device: str | None
                 ) -> tuple[SurfaceSamples, SurfaceSamples]:
     """The surface samples ``points (n, 3)``, ``normals (n, 3)`` within ``reach`` of a line

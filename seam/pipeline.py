@@ -58,7 +58,7 @@ from weldseam.seam._groove import groove_marks
 from weldseam.seam._interface import drop_fill, mutual_pairs, rim_candidates, rim_proper, shift_radius
 from weldseam.seam._parts import find_workpiece
 from weldseam.seam._path import (SurfaceSamples, either_side, fit_path, gap_along, seam_centres, select_on_path,
-                                 step_torch, torch_directions, trim_to_pairs)
+                                 step_torch, torch_annulus, torch_directions, trim_to_pairs)
 from weldseam.seam._result import SeamResult  # its home since the cycle with _scan_view was cut; re-exported here
 from weldseam.seam._roi import workpiece_roi
 from weldseam.kernels.plane_height import PlaneHeight
@@ -319,10 +319,9 @@ class SeamExtractor:
                 break
         if best.ok:
             # From the halves' own surfaces beside the joint, not from the rims' normals.
-            inner = 0.5 * (best.gap_m or 0.0) + p.path.torch_skip_px * footprint
+            inner, outer = torch_annulus(p, 0.5 * (best.gap_m or 0.0), footprint)
             best.torch_dir = torch_directions(best.path, *(SurfaceSamples(h.points, normals_flat[h.pixels])
-                                                           for h in (a, b)),
-                                              inner=inner, outer=inner + max(p.path.torch_ring, 2.0 * footprint),
+                                                           for h in (a, b)), inner=inner, outer=outer,
                                               device=self.device)
             timer.lap("torch")
             best.timings_ms = timer.total()
@@ -425,8 +424,7 @@ class SeamExtractor:
         # contact line (left and right of it as the camera sees it: a fillet's two faces, a lap's
         # two plates), past the line's own pixels, whose normals straddle the crease or the step.
         # A lap's torch is built from the plates (its edge face is a plate's thickness: too few pixels).
-        inner = p.path.torch_skip_px * footprint
-        outer = inner + max(p.path.torch_ring, 2.0 * footprint)
+        inner, outer = torch_annulus(p, 0.0, footprint)
         sides = either_side(path, flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj], outer, self.device)
         torch = (step_torch if (joint or line.kind) == "lap" else torch_directions)(
             path, *sides, inner=inner, outer=outer, device=self.device)
