@@ -96,3 +96,21 @@ def uf_union(parent: wp.array(dtype=wp.int32), a: int, b: int):
             return
         a = lo
         b = hi
+
+
+@wp.func
+def forward_step(k: int):
+    """``(dy, dx)`` of the ``k``-th of an image's four forward neighbour directions (0-3: right,
+    down, down-right, down-left): with their opposites, every pair of opposite neighbours once."""
+    dy = int(0)
+    dx = int(1)
+    if k == 1:
+        dy = 1
+        dx = 0
+    elif k == 2:
+        dy = 1
+        dx = 1
+    elif k == 3:
+        dy = 1
+        dx = -1
+    return dy, dx

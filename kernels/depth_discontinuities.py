@@ -26,7 +26,7 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, ThreadEngines, as_organized, to_device, to_host
-from weldseam.kernels._funcs import chunk_span, unmasked
+from weldseam.kernels._funcs import chunk_span, forward_step, unmasked
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -104,18 +104,7 @@ def _jumps(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint8), whe
             p = points[i]
             fp = p[2] * inv_focal
             for k in range(4):
-                # right, down, down-right, down-left
-                dy = 0
-                dx = 1
-                if k == 1:
-                    dy = 1
-                    dx = 0
-                elif k == 2:
-                    dy = 1
-                    dx = 1
-                elif k == 3:
-                    dy = 1
-                    dx = -1
+                dy, dx = forward_step(k)  # right, down, down-right, down-left
                 if _valid_at(points, valid, y + dy, x + dx, h, w):
                     j = i + dy * w + dx
                     q = points[j]

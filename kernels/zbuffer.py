@@ -28,7 +28,7 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, ThreadEngines, to_device, to_host
-from weldseam.kernels._funcs import chunk_span, finite1
+from weldseam.kernels._funcs import chunk_span, finite1, forward_step
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -113,18 +113,7 @@ def _fill(grid: wp.array(dtype=wp.vec3), width: int, height: int, tol: float, ou
             best = float(wp.inf)
             fill = wp.vec3(0.0, 0.0, 0.0)
             for k in range(4):
-                # right-left, down-up, down-right / up-left, down-left / up-right
-                dv = 0
-                du = 1
-                if k == 1:
-                    dv = 1
-                    du = 0
-                elif k == 2:
-                    dv = 1
-                    du = 1
-                elif k == 3:
-                    dv = 1
-                    du = -1
+                dv, du = forward_step(k)  # right-left, down-up and both diagonals
                 za = _depth_at(grid, v - dv, u - du, width, height)
                 zb = _depth_at(grid, v + dv, u + du, width, height)
                 dz = wp.abs(za - zb)
