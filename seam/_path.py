@@ -289,6 +289,31 @@ def trim_to_pairs(path: np.ndarray, pair_centres: np.ndarray, device: str | None
     return path[lo:hi]
 
 
+def along_surface(path: np.ndarray, torch: np.ndarray, max_angle_deg: float, half_window: int = 5) -> slice:
+    """The longest stretch of ``path (K, 3)`` that runs in the surface whose normals are ``torch (K, 3)``:
+    where ``|t_k . n_k|`` (``t_k`` the unit tangent), its median over ``2 half_window + 1``
+    samples, stays within ``sin(max_angle_deg)``. A weld seam lies in the surface by definition;
+    a path end that dives into the material (rims paired across an inner edge or a cut face
+    seen through the gap) turns out of it. The whole path when no sample does; none when all do."""
+    if len(path) < 3:
+        return slice(0, len(path))
+    tangent = np.gradient(path, axis=0)
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
+    off = np.abs((tangent * torch).sum(1))
+    padded = np.pad(off, half_window, mode="edge")
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half_window + 1)
+    ok = np.median(windows, axis=1) <= np.sin(np.radians(max_angle_deg))
+    if ok.all():
+        return slice(0, len(path))
+    # The longest run of samples in the surface.
+    edges = np.flatnonzero(np.diff(np.r_[0, ok.astype(np.int8), 0]))
+    if len(edges) == 0:
+        return slice(0, 0)
+    starts, ends = edges[0::2], edges[1::2]
+    k = int(np.argmax(ends - starts))
+    return slice(int(starts[k]), int(ends[k]))
+
+
 def torch_annulus(params, beyond: float, footprint: float) -> tuple[float, float]:
     """``(inner, outer)`` radii (m) of the torch directions' annulus around the path:
     ``path.torch_skip_px`` pixel footprints past ``beyond`` (half the gap; 0 for a contact

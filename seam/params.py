@@ -167,6 +167,9 @@ class PathStage:
     from the path: the rim rows' normals, whose windows straddle the gap's edge, stay out."""
     torch_ring: float = 0.008
     """...and reach this far beyond that (m): the surface of each half beside the joint."""
+    max_surface_angle: float = 35.0
+    """A weld path runs in the surface: an end whose tangent leaves the surface's tangent plane
+    (the torch directions') by more than this (deg, median over 11 samples) is cut off."""
 
 
 @dataclass(frozen=True)

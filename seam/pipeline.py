@@ -58,7 +58,7 @@ from weldseam.seam._groove import groove_marks
 from weldseam.seam._interface import drop_fill, mutual_pairs, rim_candidates, rim_proper, shift_radius
 from weldseam.seam._parts import find_workpiece
 from weldseam.seam._path import (SurfaceSamples, either_side, fit_path, gap_along, seam_centres, select_on_path,
-                                 step_torch, torch_annulus, torch_directions, trim_to_pairs)
+                                 step_torch, torch_annulus, torch_directions, trim_to_pairs, along_surface)
 from weldseam.seam._result import SeamResult  # its home since the cycle with _scan_view was cut; re-exported here
 from weldseam.seam._roi import workpiece_roi
 from weldseam.kernels.plane_height import PlaneHeight
@@ -311,27 +311,20 @@ class SeamExtractor:
         best = None
         for band in bands:
             result = self._rims_to_seam(work, ca, cb, ra, rb, band, footprint, rim_radius, side_of, share,
-                                        timer, meta, dbg, fail, points, valid, noise_k)
+                                        timer, meta, dbg, fail, points, valid, noise_k, normals_flat)
             if best is None or (result.confidence or 0.0) > (best.confidence or 0.0):
                 best = result            # (the surer refusal names the reason)
             if result.ok:
                 best = result
                 break
-        if best.ok:
-            # From the halves' own surfaces beside the joint, not from the rims' normals.
-            inner, outer = torch_annulus(p, 0.5 * (best.gap_m or 0.0), footprint)
-            best.torch_dir = torch_directions(best.path, *(SurfaceSamples(h.points, normals_flat[h.pixels])
-                                                           for h in (a, b)), inner=inner, outer=outer,
-                                              device=self.device)
-            timer.lap("torch")
-            best.timings_ms = timer.total()
         return best
 
     def _rims_to_seam(self, work, ca, cb, ra, rb, band: float, footprint: float, rim_radius: float,
-                      side_of: np.ndarray, share: float, timer, meta, dbg, fail, points, valid, noise_k
-                      ) -> SeamResult:
-        """Rims, mutual pairs, centres, weld path, seam points and confidence of the two-part
-        seam (the torch directions are the caller's), the rims taken from a row ``band`` m wide;
+                      side_of: np.ndarray, share: float, timer, meta, dbg, fail, points, valid, noise_k,
+                      normals_flat: np.ndarray) -> SeamResult:
+        """Rims, mutual pairs, centres, weld path and its torch directions (``normals_flat``
+        (H*W, 3): the frame's normals), seam points and confidence of the two-part seam, the
+        rims taken from a row ``band`` m wide;
         ``ra``, ``rb``: the rims of the reported seam points; ``side_of (H, W)`` the halves'
         pixels and ``share`` their share of the largest object (for the confidence)."""
         p = self.params
@@ -349,6 +342,14 @@ class SeamExtractor:
         path, pieces = fit_path(centres, p, self.device)
         path = trim_to_pairs(path, pairs.centres, self.device)
         timer.lap("path")
+        # Torch directions from the halves' own surfaces beside the joint (not from the rims'
+        # normals); and the path only where it runs in that surface.
+        inner, outer = torch_annulus(p, 0.5 * float(np.median(gaps)), footprint)
+        torch = torch_directions(path, *(SurfaceSamples(h.points, normals_flat[h.pixels]) for h in work.parts),
+                                 inner=inner, outer=outer, device=self.device)
+        keep = along_surface(path, torch, p.path.max_surface_angle)
+        path, torch = path[keep], torch[keep]
+        timer.lap("torch")
         length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if len(path) > 1 else 0.0
         if length < p.interface.min_seam_length:
             return fail(f"seam of {length * 1000:.0f} mm is shorter than {p.interface.min_seam_length * 1000:.0f} mm")
@@ -372,7 +373,7 @@ class SeamExtractor:
             return self._unsure(confidence, evidence.scores(), timer, meta,
                                 dbg | {"path": path, "pieces": pieces, "gap_seen": seen, "gap": gap,
                                        "footprint": footprint})
-        return SeamResult("ok", seam_points=seam_points, seam_side=side, path=path,
+        return SeamResult("ok", seam_points=seam_points, seam_side=side, path=path, torch_dir=torch,
                           length_m=length, gap_m=gap, joint=work.joint, confidence=confidence,
                           timings_ms=timer.total(), debug=dbg | {"pieces": pieces}, **meta)
 

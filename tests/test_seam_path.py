@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from weldseam.seam._path import fit_path, gap_along
+from weldseam.seam._path import along_surface, fit_path, gap_along
 from weldseam.seam.params import SeamParams
 
 
@@ -54,3 +54,15 @@ def test_local_gap_is_the_median_of_the_gaps_near_each_path_sample():
         assert got[k] == want, k
     # Beyond the samples (x > 0.086 m) nothing is near: the overall median.
     assert got[-1] == np.median(gaps)
+
+
+def test_a_path_end_that_dives_out_of_the_surface_is_cut_off():
+    # 100 mm along a plate seen from above (its normal -z, towards the camera), then 30 mm diving
+    # 45 deg into it.
+    flat = np.c_[np.linspace(0, 0.1, 101), np.zeros(101), np.ones(101)]
+    dive = flat[-1] + np.c_[np.linspace(0.001, 0.03, 30), np.zeros(30), np.linspace(0.001, 0.03, 30)]
+    path = np.concatenate([flat, dive])
+    torch = np.tile([0.0, 0.0, -1.0], (len(path), 1))
+    keep = along_surface(path, torch, 35.0)
+    assert keep.start == 0 and 98 <= keep.stop <= 106
+    assert along_surface(flat, torch[:101], 35.0) == slice(0, 101)   # a path in the surface stays whole
