@@ -273,7 +273,8 @@ def _ring_store(i: int, cnt: int, s: wp.vec3, count: wp.array(dtype=wp.int32), m
 @wp.kernel(enable_backward=False)
 def _ring_mean(g: GridView, values: wp.array(dtype=wp.vec3), queries: wp.array(dtype=wp.vec3), r0sq: float,
                r1sq: float, count: wp.array(dtype=wp.int32), mean: wp.array(dtype=wp.vec3), n: int, chunk: int):
-    # grid_walk's cells and order, summing the targets' values where r0 <= |t - q| <= r1.
+    # grid_walk's cells and order, summing the targets' values where r0 <= |t - q| <= r1 (its
+    # column loop written again: a Warp kernel cannot take the per-target step as an argument).
     i, end = chunk_span(wp.tid(), chunk, n)
     while i < end:
         q = queries[i]

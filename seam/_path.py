@@ -294,7 +294,8 @@ def along_surface(path: np.ndarray, torch: np.ndarray, max_angle_deg: float, hal
     where ``|t_k . n_k|`` (``t_k`` the unit tangent), its median over ``2 half_window + 1``
     samples, stays within ``sin(max_angle_deg)``. A weld seam lies in the surface by definition;
     a path end that dives into the material (rims paired across an inner edge or a cut face
-    seen through the gap) turns out of it. The whole path when no sample does; none when all do."""
+    seen through the gap) turns out of it. The whole path when every sample stays in the surface;
+    an empty slice when none does."""
     if len(path) < 3:
         return slice(0, len(path))
     tangent = np.gradient(path, axis=0)
@@ -352,9 +353,11 @@ def step_torch(path: np.ndarray, side_a: SurfaceSamples, side_b: SurfaceSamples,
     tangent = np.gradient(path, axis=0) if len(path) > 1 else np.zeros_like(path)
     across = np.cross(tangent, up)
     across /= np.maximum(np.linalg.norm(across, axis=1, keepdims=True), 1e-9)
+    if not (len(side_a.points) and len(side_b.points)):
+        return up
     height, side_of = [], []
     for side in (side_a, side_b):
-        _, k = nearest_neighbor(side.points, path, outer, device=device) if len(side.points) else (None, np.zeros(0, int))
+        _, k = nearest_neighbor(side.points, path, outer, device=device)
         near = k >= 0
         d = side.points[near] - path[k[near]]
         height.append(float(np.median((d * up[k[near]]).sum(1))) if near.any() else np.nan)
@@ -378,16 +381,17 @@ def torch_directions(path: np.ndarray, side_a, side_b, inner: float, outer: floa
     17-33 deg off the surface's, where the halves' own are 4-6 deg off), and ``outer`` a
     few pixels beyond. Fewer than ``MIN_TORCH_NORMALS`` normals there give none.
     """
-    means = []
-    for e in (side_a, side_b):
+    def side_mean(e: SurfaceSamples) -> np.ndarray:
         ok = np.isfinite(e.normals).all(1)
         m = np.full((len(path), 3), np.nan)
-        if ok.sum():
+        if ok.any():
             count, mean = ring_mean(path, e.points[ok], e.normals[ok], inner, outer, device=device)
             enough = count >= MIN_TORCH_NORMALS
             m[enough] = mean[enough]
-        means.append(m)
-    a, b = means
+        return m
+
+    a = side_mean(side_a)
+    b = a if side_b is side_a else side_mean(side_b)  # one surface: its mean once
     both = np.isfinite(a).all(1) & np.isfinite(b).all(1)
     out = np.where(both[:, None], a + b, np.where(np.isfinite(a).all(1, keepdims=True), a, b))
     # Samples with no normal near them take the nearest sample's along the path.

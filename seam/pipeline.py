@@ -57,8 +57,8 @@ from weldseam.seam._contact import find_contact, workpiece_object
 from weldseam.seam._groove import groove_marks
 from weldseam.seam._interface import drop_fill, mutual_pairs, rim_candidates, rim_proper, shift_radius
 from weldseam.seam._parts import find_workpiece
-from weldseam.seam._path import (SurfaceSamples, either_side, fit_path, gap_along, seam_centres, select_on_path,
-                                 step_torch, torch_annulus, torch_directions, trim_to_pairs, along_surface)
+from weldseam.seam._path import (SurfaceSamples, along_surface, either_side, fit_path, gap_along, seam_centres,
+                                 select_on_path, step_torch, torch_annulus, torch_directions, trim_to_pairs)
 from weldseam.seam._result import SeamResult  # its home since the cycle with _scan_view was cut; re-exported here
 from weldseam.seam._roi import workpiece_roi
 from weldseam.kernels.plane_height import PlaneHeight
