@@ -230,9 +230,75 @@ def _feature(points: wp.array(dtype=wp.vec3), i: int, x: int, y: int, width: int
 
 
 @wp.func
+def _row_sums_covariance(points: wp.array(dtype=wp.vec3), width: int, o: wp.vec3d, y: int,
+                         ii: wp.array(dtype=wp.float64), add_row_above: int):
+    # _row_sums for the covariance method, all ten channels from one load of the pixel: the same
+    # additions in the same order as the channel-by-channel loop (a non-finite pixel adds zeros,
+    # which leave a sum that starts at +0 unchanged). add_row_above = 1 also adds the finished row
+    # above, I(y + 1, x) = I(y, x) + R(y, x), as the sequential plan's second pass would.
+    base = (y + 1) * (width + 1) * NCH
+    up = (width + 1) * NCH * add_row_above
+    zero = wp.float64(0.0)
+    n = zero
+    sx = zero
+    sy = zero
+    sz = zero
+    sxx = zero
+    sxy = zero
+    sxz = zero
+    syy = zero
+    syz = zero
+    szz = zero
+    for f in range(NCH):
+        ii[base + f] = zero
+    x = int(0)
+    while x < width:
+        p = points[y * width + x]
+        if finite3(p):
+            q = wp.vec3d(p) - o
+            n = n + wp.float64(1.0)
+            sx = sx + q[0]
+            sy = sy + q[1]
+            sz = sz + q[2]
+            sxx = sxx + q[0] * q[0]
+            sxy = sxy + q[0] * q[1]
+            sxz = sxz + q[0] * q[2]
+            syy = syy + q[1] * q[1]
+            syz = syz + q[1] * q[2]
+            szz = szz + q[2] * q[2]
+        k = base + (x + 1) * NCH
+        if add_row_above == 1:
+            ii[k + 0] = ii[k - up + 0] + n
+            ii[k + 1] = ii[k - up + 1] + sx
+            ii[k + 2] = ii[k - up + 2] + sy
+            ii[k + 3] = ii[k - up + 3] + sz
+            ii[k + 4] = ii[k - up + 4] + sxx
+            ii[k + 5] = ii[k - up + 5] + sxy
+            ii[k + 6] = ii[k - up + 6] + sxz
+            ii[k + 7] = ii[k - up + 7] + syy
+            ii[k + 8] = ii[k - up + 8] + syz
+            ii[k + 9] = ii[k - up + 9] + szz
+        else:
+            ii[k + 0] = n
+            ii[k + 1] = sx
+            ii[k + 2] = sy
+            ii[k + 3] = sz
+            ii[k + 4] = sxx
+            ii[k + 5] = sxy
+            ii[k + 6] = sxz
+            ii[k + 7] = syy
+            ii[k + 8] = syz
+            ii[k + 9] = szz
+        x += 1
+
+
+@wp.func
 def _row_sums(points: wp.array(dtype=wp.vec3), width: int, height: int, method: int, o: wp.vec3d, y: int,
               ii: wp.array(dtype=wp.float64)):
     # The row prefix sums R(y, x) into row y + 1 of ii, its column 0 zero.
+    if method == 0:
+        _row_sums_covariance(points, width, o, y, ii, 0)
+        return
     base = (y + 1) * (width + 1) * NCH
     for f in range(NCH):
         ii[base + f] = wp.float64(0.0)
@@ -258,12 +324,15 @@ def _integral_seq(points: wp.array(dtype=wp.vec3), width: int, height: int, meth
         x += 1
     y = int(0)
     while y < height:
-        _row_sums(points, width, height, method, o, y, ii)
-        base = (y + 1) * up
-        x = int(0)
-        while x < up:
-            ii[base + x] = ii[base - up + x] + ii[base + x]
-            x += 1
+        if method == 0:
+            _row_sums_covariance(points, width, o, y, ii, 1)
+        else:
+            _row_sums(points, width, height, method, o, y, ii)
+            base = (y + 1) * up
+            x = int(0)
+            while x < up:
+                ii[base + x] = ii[base - up + x] + ii[base + x]
+                x += 1
         y += 1
 
 
