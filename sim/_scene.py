@@ -103,7 +103,41 @@ def _pose_xy_yaw(xy: np.ndarray, yaw: float) -> np.ndarray:
 
 # --------------------------------------------------------------------------- layout
 
-def _room_and_table(rng: np.random.Generator, prof: SceneProfile) -> tuple[list[SceneMesh], np.ndarray]:
+@dataclass(frozen=True)
+class _Room:
+    """The room's box: ``size`` (x, y, z) in its own frame, centred on ``centre_xy`` there, turned by
+    ``yaw`` about the world's z axis (its floor at the table's feet)."""
+
+    size: tuple[float, float, float]
+    centre_xy: tuple[float, float]
+    yaw: float
+    cell: float | None
+
+    def mesh(self) -> TriMesh:
+        room = box(self.size, (self.centre_xy[0], self.centre_xy[1], -TABLE_HEIGHT_M + self.size[2] / 2),
+                   cell=self.cell)
+        return room.transformed(_pose_xy_yaw(np.zeros(2), self.yaw)) if self.yaw else room
+
+    def around(self, point_xy: np.ndarray, margin: float) -> "_Room":
+        """This room, its walls pushed out where needed to stand ``margin`` past ``point_xy``."""
+        c, s = np.cos(self.yaw), np.sin(self.yaw)
+        local = np.array([c * point_xy[0] + s * point_xy[1], -s * point_xy[0] + c * point_xy[1]])
+        half = np.array(self.size[:2]) / 2
+        lo, hi = np.array(self.centre_xy) - half, np.array(self.centre_xy) + half
+        if np.all(local - margin >= lo) and np.all(local + margin <= hi):
+            return self
+        lo, hi = np.minimum(lo, local - margin), np.maximum(hi, local + margin)
+        size, centre = hi - lo, (lo + hi) / 2
+        return _Room((float(size[0]), float(size[1]), self.size[2]), (float(centre[0]), float(centre[1])),
+                     self.yaw, self.cell)
+
+
+# Cameras stand at least this far inside every wall: a random room and a random camera distance could
+# otherwise put the camera behind a wall, seeing only the wall's back face a few cm away.
+CAMERA_WALL_CLEARANCE_M = 0.3
+
+
+def _room_and_table(rng: np.random.Generator, prof: SceneProfile) -> tuple[list[SceneMesh], np.ndarray, _Room]:
     tx, ty = float(rng.uniform(1.2, 1.6)), float(rng.uniform(0.8, 1.0))
     top_t = 0.04
     table = [box((tx, ty, top_t), (0.0, 0.0, -top_t / 2))]
@@ -116,16 +150,15 @@ def _room_and_table(rng: np.random.Generator, prof: SceneProfile) -> tuple[list[
     height = 2.6
     if not prof.room_yaw:
         ox, oy = rng.uniform(-prof.room_offset_m, prof.room_offset_m, 2)
-        room = box((rx, ry, height), (float(ox), float(oy), -TABLE_HEIGHT_M + height / 2))
+        room = _Room((rx, ry, height), (float(ox), float(oy)), 0.0, None)
     else:  # the table stands anywhere in the room, turned: walls 0.2 m or more past its corners
         reach = 0.5 * float(np.hypot(tx, ty)) + 0.2
         ox, oy = (float(rng.uniform(-1, 1)) * max(0.0, min(prof.room_offset_m, r / 2 - reach)) for r in (rx, ry))
         yaw = float(rng.uniform(0, 2 * np.pi))
-        room = box((rx, ry, height), (ox, oy, -TABLE_HEIGHT_M + height / 2), cell=0.5)
-        room = room.transformed(_pose_xy_yaw(np.zeros(2), yaw))
-    meshes = [SceneMesh(room, LABEL_NONE, albedo=float(rng.uniform(0.4, 0.8)), name="room"),
+        room = _Room((rx, ry, height), (ox, oy), yaw, 0.5)
+    meshes = [SceneMesh(room.mesh(), LABEL_NONE, albedo=float(rng.uniform(0.4, 0.8)), name="room"),
               SceneMesh(TriMesh.merge(table), LABEL_TABLE, albedo=float(rng.uniform(0.3, 0.6)), name="table")]
-    return meshes, np.array([tx, ty])
+    return meshes, np.array([tx, ty]), room
 
 
 def _clutter_object(rng: np.random.Generator) -> tuple[TriMesh, float, str]:
@@ -250,7 +283,7 @@ def _layout(fam_name: str, seed: int, cam: CameraModel, renderer: Renderer, mode
     wp_rng = _rng(seed, fam_name, _STREAM_WORKPIECE)
     workpiece = fam.build(wp_rng, gap=gap, ranges=prof.cylinder) if fam.cylinder else fam.build(wp_rng, gap=gap)
     rng = _rng(seed, fam_name, _STREAM_LAYOUT)
-    static, table_xy = _room_and_table(rng, prof)
+    static, table_xy, room = _room_and_table(rng, prof)
     radius = float(np.sqrt(rng.uniform(0, 1))) * 0.10
     ang = float(rng.uniform(0, 2 * np.pi))
     centre_xy = radius * np.array([np.cos(ang), np.sin(ang)])
@@ -288,6 +321,9 @@ def _layout(fam_name: str, seed: int, cam: CameraModel, renderer: Renderer, mode
     else:
         cam_pose, cam_info = _aim_camera(_rng(seed, fam_name, _STREAM_CAMERA), target, cam, workpiece, poses[0],
                                          renderer, model, distance, elevation_deg, azimuth_deg, prof=prof)
+    roomy = room.around(cam_pose[:2, 3], CAMERA_WALL_CLEARANCE_M)
+    if roomy is not room:
+        static[0] = SceneMesh(roomy.mesh(), static[0].label, albedo=static[0].albedo, name=static[0].name)
     rng_c = _rng(seed, fam_name, _STREAM_CLUTTER)
     n_clutter = int(rng_c.integers(prof.clutter[0], prof.clutter[1] + 1)) if clutter is None else int(clutter)
     static += _place_clutter(rng_c, n_clutter, workpiece, poses, table_xy, cam_info["azimuth_deg"], centre_xy)
