@@ -71,6 +71,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from weldseam.kernels import nearest_neighbor
+from weldseam.seam.params import ConfidenceStage, GrooveStage
 
 # term: (value of no evidence, value of full evidence). A ramp may fall (first > second).
 RAMPS: dict[str, tuple[float, float]] = {
@@ -86,8 +87,6 @@ RAMPS: dict[str, tuple[float, float]] = {
 
 def _param_ramps(params) -> dict[str, tuple[float, float]]:
     """Ramps of the terms set by ``confidence.*`` parameters (``params`` None: the defaults)."""
-    from weldseam.seam.params import ConfidenceStage
-
     c = params.confidence if params is not None else ConfidenceStage()
     return {"share": (c.min_share, 2.0 * c.min_share),
             "contrast": (c.min_contrast, 2.0 * c.min_contrast),
@@ -295,8 +294,6 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     geometric property in physical units or in the frame's own noise sigmas, not a value of
     one simulated sensor.
     """
-    from weldseam.seam.params import GrooveStage
-
     g = params.groove if params is not None else GrooveStage()
     scores = {k: _ramp(float(terms.get(k, np.nan)), *r) for k, r in CONTACT_RAMPS.items()}
     angle = float(terms.get("side_angle", np.nan))

@@ -76,6 +76,8 @@ import numpy as np
 
 from weldseam.cloud.frame import CameraIntrinsics, Frame
 from weldseam.errors import InputError
+from weldseam.kernels import (OrganizedComponentParams, RansacParams, fit_plane, nearest_neighbor,
+                              organized_components)
 from weldseam.kernels.zbuffer import zbuffer
 from weldseam.seam._result import SeamResult
 
@@ -229,7 +231,6 @@ class SupportPlane:
 def find_support_plane(points: np.ndarray, up: np.ndarray | None, max_height: float,
                        device: str | None) -> SupportPlane | None:
     """The plane the workpiece stands on, from an unorganized cloud ``points (N, 3)`` float64."""
-    from weldseam.kernels import RansacParams, fit_plane
 
     rng = np.random.default_rng(0)
     sample = points[rng.choice(len(points), size=min(len(points), RANSAC_SAMPLE), replace=False)]
@@ -312,7 +313,6 @@ def _sides(sample: np.ndarray, h: np.ndarray, normal: np.ndarray, band: float,
 
 def _label_cells(occ: np.ndarray, device: str | None) -> np.ndarray:
     """8-connected labels of a small boolean grid (-1 empty), ranked by size (the organized-components kernel)."""
-    from weldseam.kernels import OrganizedComponentParams, organized_components
 
     flat_cloud = np.zeros(occ.shape + (3,), dtype=np.float32)  # one depth everywhere: the mask alone decides
     return organized_components(flat_cloud, occ, OrganizedComponentParams(distance_threshold=1.0, connectivity=8),
@@ -541,7 +541,6 @@ def _to_input(pose: np.ndarray, p: np.ndarray) -> np.ndarray:
 def _map_back(result: SeamResult, view: VirtualView, points: np.ndarray, device: str | None) -> SeamResult:
     """In place, into the input frame: seam points -> the input points owning their pixels (``seam_index``
     in ``debug``), path and torch directions through the camera pose."""
-    from weldseam.kernels import nearest_neighbor
 
     if not result.ok:
         return result
@@ -605,7 +604,6 @@ def _workpiece_summary(result: SeamResult, centre: np.ndarray, n_points: int, ha
 def _agrees(path: np.ndarray, reference: np.ndarray, device: str | None) -> bool:
     """A view's path meets the reference path: at least ``AGREE_SAMPLES`` of its 1 mm samples lie
     within ``AGREE_DISTANCE_M`` of it (the same joint seen from another side)."""
-    from weldseam.kernels import nearest_neighbor
 
     if len(path) < AGREE_SAMPLES or len(reference) < 2:
         return False
@@ -622,7 +620,6 @@ def _consistent(other: SeamResult, chosen: SeamResult, view: VirtualView, device
     or outside its image): the flanks of a loop seam, not a false rim on a
     surface the chosen view saw whole and found no seam on.
     """
-    from weldseam.kernels import nearest_neighbor
 
     pts = other.seam_points
     if other is chosen or not len(pts):

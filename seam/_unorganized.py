@@ -24,6 +24,11 @@ from __future__ import annotations
 import numpy as np
 
 from weldseam.cloud.frame import CameraIntrinsics, Frame
+from weldseam.cloud.pcd import viewpoint_is_identity
+from weldseam.errors import InputError
+from weldseam.kernels import CentroidShift, CentroidShiftParams, nearest_neighbor
+from weldseam.seam._scan_view import (ScanOptions, ScanResult, VirtualView, _map_back, _to_camera,
+                                      extract_support_plane, quaternion_pose)
 
 MAX_SIDE = 1280
 
@@ -67,14 +72,12 @@ def organize(points: np.ndarray, intr: CameraIntrinsics) -> tuple[np.ndarray, np
 
 def point_spacing(points: np.ndarray, device: str | None) -> float:
     """Median nearest-neighbour distance of a sample of the cloud (m)."""
-    from weldseam.kernels import nearest_neighbor
 
     p = points[np.isfinite(points).all(1)]
     rng = np.random.default_rng(0)
     sample = p[rng.choice(len(p), size=min(len(p), 2000), replace=False)]
     d, _ = nearest_neighbor(sample, p, 0.05, device=device)
     # nearest_neighbor finds the sample itself at 0: take the nearest other point.
-    from weldseam.kernels import CentroidShift, CentroidShiftParams
 
     others = d[np.isfinite(d) & (d > 0)]
     if len(others) > 100:
@@ -87,7 +90,6 @@ def point_spacing(points: np.ndarray, device: str | None) -> float:
 def _sensor_view(frame: Frame, pts: np.ndarray, camera_to_input: np.ndarray, kind: str, options, params,
                  device: str, timer, meta, organized):
     """The virtual pinhole camera at a known sensor pose (``camera_to_input``, 4 x 4)."""
-    from weldseam.seam._scan_view import ScanResult, VirtualView, _map_back, _to_camera
 
     r, t = camera_to_input[:3, :3], camera_to_input[:3, 3]
     ok = np.isfinite(pts).all(1)
@@ -134,9 +136,6 @@ def extract_unorganized(frame: Frame, params, device: str, timer, meta, organize
     ``frame.meta["scan"]`` (a dict or :class:`~weldseam.seam._scan_view.ScanOptions`) picks the view,
     the up direction and the output frame; ``frame.meta["viewpoint"]`` is the PCD VIEWPOINT.
     """
-    from weldseam.cloud.pcd import viewpoint_is_identity
-    from weldseam.errors import InputError
-    from weldseam.seam._scan_view import ScanOptions, extract_support_plane, quaternion_pose
 
     options = ScanOptions.from_meta(frame.meta)
     viewpoint = frame.meta.get("viewpoint")
@@ -155,7 +154,6 @@ def extract_unorganized(frame: Frame, params, device: str, timer, meta, organize
     finite = np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1]) & np.isfinite(pts[:, 2])
     valid = pts if finite.all() else pts.take(np.flatnonzero(finite), axis=0)
     if len(valid) < 500:
-        from weldseam.seam._scan_view import ScanResult
 
         return ScanResult("no_seam", "too few points for a support plane", timings_ms=timer.total(),
                           view={"kind": "support_plane"}, **meta)
