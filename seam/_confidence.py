@@ -35,6 +35,13 @@ a box) mostly lacks. With ``P`` the weld path (K, 3), ``t_k`` its unit tangents,
   texture failures) an invalid midpoint is chance, and the "gap" may be nothing but a
   row of holes between two patches of one surface. No evidence at
   ``confidence.min_contrast``, full at twice that;
+- ``span``: the seam's length over the size of the smaller half, ``L / (f sqrt(n_min))`` with
+  ``n_min`` the smaller half's pixel count: the halves of a workpiece meet along their whole
+  width, so the seam is about as long as the smaller half is wide (0.75-8 on every true
+  two-part seam of the development scenes, a cylinder's visible arc, a plate's width); two
+  unrelated objects that happen to face each other across a gap do so along a short stretch
+  of their outline (a ball and a box beside a workpiece: 21 mm of seam between parts 60-80 mm
+  across, 0.37). No evidence at 0.4, full at 0.7;
 - ``expected_error``: the path error to expect, over ``confidence.path_tolerance``
   (the weld's tolerance): ``sqrt(sigma^2 + f^2 / 3) / paired``, with ``sigma = k z^2``
   the frame's own depth noise at the seam's median depth ``z`` (``k`` measured on the
@@ -53,13 +60,14 @@ a box) mostly lacks. With ``P`` the weld path (K, 3), ``t_k`` its unit tangents,
 
 Each term maps to a score in [0, 1] by a linear ramp between a value that is no
 evidence at all and one that is full evidence (``_ramp``). The confidence is
-``sqrt(s_open * G) * s_expected_error``, with ``G`` the geometric mean of the other
+``sqrt(s_open * G) * s_expected_error * s_span``, with ``G`` the geometric mean of the other
 scores: an open gap seen from both rims is the one necessary sign of a joint, so it
 carries half the weight; among the rest one failed test pulls the confidence down
 hard (a zero score makes it zero), while no single borderline one decides. The
 expected error multiplies the whole: a path the sensor cannot place within the
 weld's tolerance at this range is not to be welded however clearly the joint is
-seen, and one it places only just within it is worth less. The ramps' ends are properties of joints, in pixels and
+seen, and one it places only just within it is worth less. The span multiplies it too: a "seam"
+far shorter than the parts it joins is no joint of theirs, however clearly its gap is seen. The ramps' ends are properties of joints, in pixels and
 ratios (not millimetres of one camera), listed in ``RAMPS``, or parameters (``confidence.min_share``,
 ``confidence.min_contrast``, ``confidence.path_tolerance``: :func:`_param_ramps`).
 """
@@ -81,6 +89,7 @@ RAMPS: dict[str, tuple[float, float]] = {
     "open": (0.1, 0.4),
     "inliers": (0.4, 0.8),
     "density": (0.25, 1.0),
+    "span": (0.4, 0.7),
 }
 # Terms whose ramp ends are parameters (``confidence.*``): see :func:`_param_ramps`.
 
@@ -104,6 +113,7 @@ class Evidence:
     share: float
     contrast: float = 1.0
     expected_error: float = 0.0
+    span: float = 1.0
     params: object = field(default=None, repr=False, compare=False)
 
     def values(self) -> dict[str, float]:
@@ -119,12 +129,13 @@ class Evidence:
         scores = self.scores()
         key = scores.pop("open")
         precise = scores.pop("expected_error")
+        span = scores.pop("span")
         if not placed:
             precise = 1.0
         rest = np.array(list(scores.values()))
-        if key <= 0 or precise <= 0 or np.any(rest <= 0):
+        if key <= 0 or precise <= 0 or span <= 0 or np.any(rest <= 0):
             return 0.0
-        return float(np.sqrt(key * np.exp(np.mean(np.log(rest)))) * precise)
+        return float(np.sqrt(key * np.exp(np.mean(np.log(rest)))) * precise * span)
 
     def to_dict(self) -> dict[str, float]:
         return {k: round(float(v), 4) for k, v in self.values().items()}
@@ -179,7 +190,8 @@ def _off_surface(side: np.ndarray, pix_a: np.ndarray, pix_b: np.ndarray) -> tupl
 def interface_evidence(path: np.ndarray, centres: np.ndarray, pairs, ca, cb, local_gap: np.ndarray,
                        seam_count: int, footprint: float, params, device: str | None,
                        points: np.ndarray, valid: np.ndarray, noise_k: float, share: float,
-                       side: np.ndarray | None = None, band: float | None = None) -> Evidence:
+                       side: np.ndarray | None = None, band: float | None = None,
+                       half_pixels: tuple[int, int] | None = None) -> Evidence:
     """Evidence terms of a two-part seam (see the module docstring).
 
     ``path (K, 3)``, ``centres (n, 3)``, ``pairs`` (:class:`_interface.Pairs`), ``ca``, ``cb``
@@ -187,7 +199,8 @@ def interface_evidence(path: np.ndarray, centres: np.ndarray, pairs, ca, cb, loc
     ``points (H, W, 3)`` and ``valid (H, W)`` the organized cloud the pixels index, ``noise_k``
     the depth noise model (``sigma = k z^2``), ``share`` the halves' share of the largest object,
     ``side (H, W)`` the halves' pixels (1 half A, 2 half B, 0 neither; None: no contrast term),
-    ``band`` the rim band (m) the rims were taken from (None: one ``footprint``).
+    ``band`` the rim band (m) the rims were taken from (None: one ``footprint``),
+    ``half_pixels`` the two halves' pixel counts (None: no span term).
     """
     reach = max(0.003, 1.5 * footprint)
     length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
@@ -230,9 +243,13 @@ def interface_evidence(path: np.ndarray, centres: np.ndarray, pairs, ca, cb, loc
     near = np.isfinite(dc)
     inliers = float((dc[near] <= params.path.outlier_distance).mean()) if near.any() else 0.0
     density = seam_count * footprint / max(length, 1e-9)
+    span = 1.0
+    if half_pixels is not None:
+        span = length / (footprint * np.sqrt(max(min(half_pixels), 1)))
     return Evidence(supported=supported, gap_spread=gap_spread, crossing=crossing,
                     open=open_, inliers=inliers, density=density,
-                    share=float(min(1.0, share)), contrast=contrast, expected_error=expected, params=params)
+                    share=float(min(1.0, share)), contrast=contrast, expected_error=expected, span=float(span),
+                    params=params)
 
 
 # Contact lines (one object, no gap): term -> (no evidence, full evidence). A table of its own,

@@ -363,7 +363,8 @@ class SeamExtractor:
         side = np.concatenate([np.zeros(seam_a.sum(), np.int8), np.ones(seam_b.sum(), np.int8)])
         gap = float(np.median(local_gap))
         evidence = interface_evidence(path, centres, pairs, ca, cb, local_gap, len(seam_points), footprint, p,
-                                      self.device, points, valid, noise_k, share=share, side=side_of, band=band)
+                                      self.device, points, valid, noise_k, share=share, side=side_of, band=band,
+                                      half_pixels=(len(work.parts[0].pixels), len(work.parts[1].pixels)))
         confidence = evidence.confidence()
         dbg["evidence"] = evidence.to_dict()
         timer.lap("confidence")

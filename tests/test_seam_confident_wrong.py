@@ -36,6 +36,29 @@ def test_a_row_of_dropouts_on_dark_clutter_is_no_seam():
     assert result.debug["evidence"]["contrast"] < SeamParams().confidence.min_contrast
 
 
+def test_two_clutter_objects_facing_each_other_are_no_joint():
+    # A ball and a box beside a workpiece whose tight gap the OAK-D cannot see, 29 mm apart:
+    # their outlines face each other along 21 mm, and the seam there was reported 323 mm from the
+    # workpiece's with confidence 0.82. Parts 60-80 mm across joined along 21 mm are no joint.
+    _, result, rms = _run("tight_curved", 740008, "oak_d")
+    assert not (result.ok and rms > 5.0), f"confident wrong seam, path RMS {rms:.0f} mm"
+    evidence = result.debug.get("evidence") or {}
+    if not result.ok and evidence:
+        assert evidence["span"] < 0.4, evidence
+
+
+def test_a_joint_spans_its_parts():
+    # The span term: the seam's length over the smaller half's size (f sqrt(pixels)); no
+    # evidence at 0.4, full at 0.7, and it multiplies the confidence.
+    from weldseam.seam._confidence import Evidence
+
+    base = dict(supported=1.0, gap_spread=0.0, crossing=0.0, open=1.0, inliers=1.0, density=1.0, share=1.0,
+                contrast=1.0, expected_error=0.0)
+    assert Evidence(**base, span=1.2).confidence() == pytest.approx(1.0)
+    assert Evidence(**base, span=0.55).confidence() == pytest.approx(0.5)
+    assert Evidence(**base, span=0.3).confidence() == 0.0
+
+
 def test_a_bridged_wide_gap_is_no_fillet():
     # The OAK-D's median filter bridges the inclined cut's gap between the near half's rim and
     # the far half's cut face: the normals bend by 88 degrees across the fill, and main's pipeline
