@@ -14,6 +14,7 @@ engine object (``NormalEstimation``, ``SeamExtractor``'s own) serves one thread 
 - :mod:`~weldseam.kernels.plane_height`: ``PlaneHeight`` (height classes above a plane)
 - :mod:`~weldseam.kernels.normals`: ``NormalEstimation`` / ``estimate_normals``
 - :mod:`~weldseam.kernels.edges`: ``OrganizedEdgeDetection`` / ``detect_edges``
+- :mod:`~weldseam.kernels.concave_creases`: ``ConcaveCreases`` / ``concave_creases`` (edges that fold inwards)
 - :mod:`~weldseam.kernels.ransac`: ``fit_plane``, ``fit_sphere``, ``fit_cylinder``
 - :mod:`~weldseam.kernels.clustering`: ``EuclideanClusterExtraction`` / ``euclidean_clusters``
 - :mod:`~weldseam.kernels.organized_components`: ``OrganizedConnectedComponents`` / ``organized_components``
@@ -40,6 +41,7 @@ _EXPORTS = {
     "EDGELABEL_HIGH_CURVATURE": "edges", "EDGELABEL_NAN_BOUNDARY": "edges", "EDGELABEL_OCCLUDED": "edges",
     "EDGELABEL_OCCLUDING": "edges", "EDGELABEL_RGB_CANNY": "edges", "EdgeParams": "edges", "EdgeResult": "edges",
     "OrganizedEdgeDetection": "edges", "detect_edges": "edges",
+    "ConcaveCreases": "concave_creases", "concave_creases": "concave_creases",
     "LabelProximity": "label_proximity", "FacingSearch": "facing_search", "FacingResult": "facing_search",
     "PlaneFit": "plane_fit", "PlaneHeight": "plane_height", "PlaneHeightParams": "plane_height",
     "LineFilter": "line_filter", "LineFilterParams": "line_filter", "line_means": "line_filter",
@@ -71,6 +73,7 @@ __getattr__, __dir__ = lazy_exports(__name__, {name: f"weldseam.kernels.{m}" for
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from weldseam.kernels.clustering import (ClusterParams, ClusterResult, EuclideanClusterExtraction,
                                              euclidean_clusters)
+    from weldseam.kernels.concave_creases import ConcaveCreases, concave_creases
     from weldseam.kernels.device import cuda_available, resolve_device
     from weldseam.kernels.edges import (EDGELABEL_HIGH_CURVATURE, EDGELABEL_NAN_BOUNDARY, EDGELABEL_OCCLUDED,
                                         EDGELABEL_OCCLUDING, EDGELABEL_RGB_CANNY, EdgeParams, EdgeResult,
@@ -90,7 +93,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs
     from weldseam.kernels.voxel_grid import VoxelGrid, VoxelGridParams, VoxelResult, voxel_downsample
 
 __all__ = [
-    "CentroidShift", "CentroidShiftParams", "CentroidShiftResult", "ClusterParams", "ClusterResult",
+    "CentroidShift", "CentroidShiftParams", "CentroidShiftResult", "ClusterParams", "ClusterResult", "ConcaveCreases",
     "EDGELABEL_HIGH_CURVATURE", "EDGELABEL_NAN_BOUNDARY", "EDGELABEL_OCCLUDED", "EDGELABEL_OCCLUDING",
     "EDGELABEL_RGB_CANNY", "EdgeParams", "EdgeResult", "EuclideanClusterExtraction", "LabelProximity", "LineFilter",
     "LineFilterParams", "LocalFitParams", "LocalFitResult", "LocalPlaneFit", "NormalEstimation",
@@ -99,5 +102,5 @@ __all__ = [
     "RansacParams", "RansacResult", "SpanningTree", "VoxelGrid",
     "VoxelGridParams", "VoxelResult", "ZBuffer", "centroid_shift", "cuda_available", "detect_edges", "estimate_normals", "euclidean_clusters",
     "fit_cylinder", "fit_plane", "fit_sphere", "line_means", "local_plane_residual", "minimum_spanning_tree", "nearest_neighbor", "organized_components", "radius_count",
-    "resolve_device", "ring_mean", "voxel_downsample",
+    "concave_creases", "resolve_device", "ring_mean", "voxel_downsample",
 ]

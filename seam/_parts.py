@@ -27,10 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from weldseam.cloud.pixels import dilate
-from weldseam.kernels import LabelProximity, OrganizedComponentParams, nearest_neighbor, organized_components
+from weldseam.kernels import (LabelProximity, OrganizedComponentParams, concave_creases, nearest_neighbor,
+                              organized_components)
 from weldseam.kernels.depth_discontinuities import DepthDiscontinuityParams, depth_discontinuities
-
-CONCAVE_MIN_TURN = 0.35  # |n+ - n-| of a crease (about 20 degrees)
 
 
 @dataclass
@@ -52,8 +51,6 @@ class Workpiece:
     concave: np.ndarray | None = None
 
 
-
-
 def depth_jumps(points: np.ndarray, valid: np.ndarray, mask: np.ndarray, focal: float,
                 factor: float, device: str | None = "cpu") -> np.ndarray:
     """Pixels of ``mask`` on either side of a depth discontinuity
@@ -61,43 +58,6 @@ def depth_jumps(points: np.ndarray, valid: np.ndarray, mask: np.ndarray, focal: 
     near_mask = dilate(mask, 1)  # a jump marks both of its pixels: one may lie just outside
     return depth_discontinuities(DepthDiscontinuityParams(focal=focal, jump_factor=factor), device).jumps(
         points, valid, where=near_mask) & mask
-
-
-def concave_creases(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, mask: np.ndarray,
-                    focal: float, step: int = 2) -> np.ndarray:
-    """Candidate pixels (high-curvature edges) across which the surface folds inwards.
-
-    Along the image direction of the largest normal change, with ``p-``, ``p+``
-    and ``n-``, ``n+`` the points and normals ``step`` pixels either side, the
-    crease is concave when ``(n+ - n-) . (p+ - p-) < 0`` (normals converge).
-    """
-    ys, xs = np.nonzero(candidates & mask)
-    if len(ys) == 0:
-        return np.zeros(mask.shape, dtype=bool)
-    h, w = mask.shape
-    best_turn = np.zeros(len(ys))
-    best_conv = np.zeros(len(ys))
-    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        y0, x0 = ys - step * dy, xs - step * dx
-        y1, x1 = ys + step * dy, xs + step * dx
-        inside = (y0 >= 0) & (y0 < h) & (x0 >= 0) & (x0 < w) & (y1 >= 0) & (y1 < h) & (x1 >= 0) & (x1 < w)
-        y0c, x0c, y1c, x1c = (np.clip(y0, 0, h - 1), np.clip(x0, 0, w - 1), np.clip(y1, 0, h - 1),
-                              np.clip(x1, 0, w - 1))
-        ok = inside & mask[y0c, x0c] & mask[y1c, x1c]
-        dp = points[y1c, x1c] - points[y0c, x0c]
-        dn = normals[y1c, x1c] - normals[y0c, x0c]
-        span = np.linalg.norm(dp, axis=1)
-        z = points[ys, xs, 2]
-        ok &= np.isfinite(dn).all(1) & (span < 4.0 * (2 * step) * z / focal)
-        turn = np.where(ok, np.linalg.norm(dn, axis=1), 0.0)
-        conv = np.where(ok, (dn * dp).sum(1) / np.maximum(span * turn, 1e-12), 0.0)
-        better = turn > best_turn
-        best_turn = np.where(better, turn, best_turn)
-        best_conv = np.where(better, conv, best_conv)
-    concave = (best_turn > CONCAVE_MIN_TURN) & (best_conv < -0.3)
-    out = np.zeros(mask.shape, dtype=bool)
-    out[ys[concave], xs[concave]] = True
-    return out
 
 
 def _best_pair(flat: np.ndarray, members: list[np.ndarray], reach: float, min_fraction: float, stride: int,
@@ -143,7 +103,7 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
         return Workpiece([], "nothing stands on the table")
     jump_factor = params.cluster.jump_factor
     jumps = depth_jumps(points, valid, object_mask, focal, jump_factor, device=device)
-    concave = concave_creases(points, normals, hc_edges, object_mask, focal)
+    concave = concave_creases(points, normals, hc_edges, object_mask, focal, device=device)
     barrier = jumps | concave
     flat = points.reshape(-1, 3)
     max_gap = params.interface.max_gap
