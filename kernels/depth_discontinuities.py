@@ -79,12 +79,16 @@ def _surface(points: wp.array(dtype=wp.vec3), valid: wp.array(dtype=wp.uint8), w
             count = int(0)
             # Most pixels lie on a surface and meet min_neighbors within the first few
             # neighbours: counting stops there.
+            # A neighbour's own finiteness needs no test: a non-finite one is never nearer than tau.
             for k in range(9):
                 dy = k / 3 - 1
                 dx = k % 3 - 1
                 if count < min_neighbors and (dy != 0 or dx != 0):
-                    if _valid_at(points, valid, y + dy, x + dx, h, w):
-                        if wp.length_sq(points[i + dy * w + dx] - p) < tau2:
+                    yy = y + dy
+                    xx = x + dx
+                    if yy >= 0 and yy < h and xx >= 0 and xx < w:
+                        j = i + dy * w + dx
+                        if valid[j] != wp.uint8(0) and wp.length_sq(points[j] - p) < tau2:
                             count += 1
             if count >= min_neighbors:
                 keep = wp.uint8(1)
