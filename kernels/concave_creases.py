@@ -24,7 +24,7 @@ import numpy as np
 
 from weldseam.errors import InputError
 from weldseam.kernels._arrays import ChunkedEngine, ThreadEngines, as_organized, to_device, to_host
-from weldseam.kernels._funcs import chunk_span, finite3
+from weldseam.kernels._funcs import chunk_span, finite3, forward_step
 from weldseam.kernels.device import resolve_device, warp
 
 wp = warp()
@@ -61,15 +61,7 @@ def _concave(points: wp.array(dtype=wp.vec3), normals: wp.array(dtype=wp.vec3),
             best_turn = float(0.0)
             best_conv = float(0.0)
             for k in range(4):
-                dy = 1
-                dx = 0
-                if k == 0:
-                    dy = 0
-                    dx = 1
-                if k == 2:
-                    dx = 1
-                if k == 3:
-                    dx = -1
+                dy, dx = forward_step(k)  # right, down, down-right, down-left
                 x0 = x - step * dx
                 y0 = y - step * dy
                 x1 = x + step * dx
