@@ -59,7 +59,8 @@ from the cloud itself:
    (``AGREE_SAMPLES`` samples within ``AGREE_DISTANCE_M``) are
    merged: near the chosen path only where they agree with it, beyond it only
    where the chosen view could not see (the flanks); the path is the chosen
-   view's (preferring the view from above).
+   view's (preferring the view from above), continued past either end by the
+   longest stretch a fused view's path runs on beyond it (:func:`_extension`).
 
 Without a table (a part clamped in a fixture) pass ``up``: if no plane within
 20 deg of it has most points above it, a virtual backdrop plane 5 cm below the
@@ -98,6 +99,9 @@ SIDE_TILT_DEG = 45.0         # side views of the chosen candidate, turned about 
 AGREE_SAMPLES = 10
 AGREE_DISTANCE_M = 0.005
 COVERED_M = 0.01             # a side view's seam point this near the chosen path must agree with it
+EXTEND_JOIN_M = 0.01         # another view's path continues the chosen one's end when it meets it this near
+EXTEND_MIN_SAMPLES = 5       # a continuation shorter than this (1 mm samples) is left out
+EXTEND_TRIM_M = 0.01         # a continuation stops this short of its own path's end
 MIN_CANDIDATE_POINTS = 100
 OBJECT_MIN_HEIGHT_M = 0.002
 UP_TOLERANCE_DEG = 20.0
@@ -611,6 +615,70 @@ def _agrees(path: np.ndarray, reference: np.ndarray, device: str | None) -> bool
     return int(np.isfinite(d).sum()) >= AGREE_SAMPLES
 
 
+def _extension(path: np.ndarray, torch: np.ndarray, reference: np.ndarray, device: str | None
+               ) -> tuple[tuple[np.ndarray, np.ndarray] | None, tuple[np.ndarray, np.ndarray] | None]:
+    """Where ``path`` (another view's, of the same joint) runs on past either end of ``reference``:
+    ``(before, after)``, each ``(samples, torch directions)`` or None, ``before`` ordered towards
+    ``reference[0]`` and ``after`` away from ``reference[-1]``.
+
+    The path's samples within ``AGREE_DISTANCE_M`` of the reference are its overlap; a stretch
+    beyond the overlap's first or last sample continues the reference when that overlap end
+    lies within ``EXTEND_JOIN_M`` of the reference's own end (not a branch off its middle),
+    less its last ``EXTEND_TRIM_M`` (scans seeds 1000-1009: the side views' path ends are
+    5-10 mm off, the rest of a continuation as good as the chosen path).
+    """
+    d, _ = nearest_neighbor(path.astype(np.float32), reference.astype(np.float32), AGREE_DISTANCE_M,
+                            device=device)
+    over = np.flatnonzero(np.isfinite(d))
+    if len(over) < AGREE_SAMPLES:
+        return None, None
+    spacing = float(np.median(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    trim = int(round(EXTEND_TRIM_M / max(spacing, 1e-6)))
+    out: list[tuple[np.ndarray, np.ndarray] | None] = [None, None]
+    for end, ref_end in ((0, reference[0]), (1, reference[-1])):
+        for first in (True, False):  # the path may run either way along the reference
+            i = int(over[0] if first else over[-1])
+            if np.linalg.norm(path[i] - ref_end) > EXTEND_JOIN_M:
+                continue
+            # Every sample before the first overlap sample (after the last) lies beyond reach of
+            # the reference: the stretch, ordered away from the overlap.
+            away = np.arange(i - 1, -1, -1) if first else np.arange(i + 1, len(path))
+            # A path's own end is its least certain stretch (the view sees the surface there at
+            # grazing incidence): the continuation stops short of it.
+            away = away[:max(0, len(away) - trim)]
+            if len(away) < EXTEND_MIN_SAMPLES:
+                continue
+            run = away[::-1] if end == 0 else away  # before the start: ordered towards it
+            if out[end] is None or len(run) > len(out[end][0]):
+                out[end] = (path[run], torch[run])
+    return out[0], out[1]
+
+
+def _extend_path(best: SeamResult, others: list[SeamResult], device: str | None) -> bool:
+    """Lengthen the chosen view's path (and torch directions) with the longest stretch another
+    fused view saw past each of its ends: a loop seam's flanks that the view from above misses.
+    True when the path changed."""
+    if len(best.path) < 2 or not others:
+        return False
+    before, after = None, None
+    for other in others:
+        if len(other.path) < 2 or len(other.torch_dir) != len(other.path):
+            continue
+        b, a = _extension(other.path, other.torch_dir, best.path, device)
+        if b is not None and (before is None or len(b[0]) > len(before[0])):
+            before = b
+        if a is not None and (after is None or len(a[0]) > len(after[0])):
+            after = a
+    if before is None and after is None:
+        return False
+    parts = [x for x in (before, (best.path, best.torch_dir), after) if x is not None]
+    path = np.concatenate([p for p, _ in parts])
+    torch = np.concatenate([t for _, t in parts])
+    best.path, best.torch_dir = path, torch
+    best.length_m = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    return True
+
+
 def _consistent(other: SeamResult, chosen: SeamResult, view: VirtualView, device: str | None) -> np.ndarray:
     """Mask of ``other``'s seam points (input frame) to keep beside those of ``chosen`` (seen by ``view``).
 
@@ -734,6 +802,7 @@ def extract_support_plane(points: np.ndarray, options: ScanOptions, params, devi
         best.seam_points = points[index].astype(np.float64)
         best.seam_side = side[first]
         view_info["views_fused"] = [t[1] for t in fused]
+        view_info["path_extended"] = _extend_path(best, [t[2] for t in fused if t[2] is not best], device)
     else:
         k_best, tilt_best, best, view = seen[0]
         view_info["views_fused"] = []

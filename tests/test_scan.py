@@ -347,3 +347,41 @@ def test_side_views_find_the_flanks_of_a_loop_seam():
         return float((d < tol).mean())
 
     assert found(looped) >= 0.6 and found(looped) > found(from_above) + 0.2
+
+
+def test_the_weld_path_runs_on_where_a_side_view_saw_the_loop_seam():
+    """The path of a cut tube's loop seam: the chosen view's, continued by the side views' paths
+    past its ends (less their own last 10 mm), so that the robot is given the flanks too."""
+    from weldseam.cloud import Frame
+    from weldseam.seam import SeamExtractor
+    from weldseam.sim import render_scan
+
+    pipe = render_scan("paper_straight", seed=1002, views=5, voxel=0.002, crop=0.4)
+    result = SeamExtractor()(Frame(points=pipe.points, frame_id="world"))
+    assert result.ok and result.to_json()["view"]["path_extended"]
+    line = truth_samples(pipe.truth)
+    reach = pipe.truth.gap_m / 2 + 0.003
+    covered = float((cKDTree(result.path).query(line)[0] < reach).mean())
+    off = cKDTree(line).query(result.path)[0]
+    assert covered >= 0.97, covered  # 0.90 with the chosen view's path alone
+    assert np.sqrt(np.mean(off ** 2)) < 0.005 and len(result.torch_dir) == len(result.path)
+
+
+def test_a_path_is_continued_only_past_its_ends():
+    from weldseam.seam._scan_view import _extension
+
+    t = np.radians(np.arange(0.0, 90.0, 0.5))  # a quarter circle of radius 0.1 m, 0.87 mm steps
+    arc = lambda a: np.stack([0.1 * np.cos(a), 0.1 * np.sin(a), np.zeros_like(a)], axis=1)
+    reference = arc(t)
+    up = np.tile([0.0, 0.0, 1.0], (400, 1))
+    # another view's path over 45-180 deg of the same circle: it continues the reference past 90 deg
+    other = arc(np.radians(np.arange(45.0, 180.0, 0.5)))
+    before, after = _extension(other, up[:len(other)], reference, "cpu")
+    assert before is None and after is not None
+    angles = np.degrees(np.arctan2(after[0][:, 1], after[0][:, 0]))
+    assert angles[0] > 90.0 and np.all(np.diff(angles) > 0)  # ordered away from the reference's end
+    assert 175.0 > angles[-1] > 172.5  # its own last 10 mm (5.7 deg at 0.1 m) left out
+    # the same path reversed continues the same end; a path through the reference's middle does not
+    assert _extension(other[::-1], up[:len(other)], reference, "cpu")[1] is not None
+    across = np.stack([np.full(100, 0.0707), np.full(100, 0.0707), np.linspace(-0.05, 0.05, 100)], axis=1)
+    assert _extension(across, up[:100], reference, "cpu") == (None, None)
