@@ -624,8 +624,8 @@ def _extension(path: np.ndarray, torch: np.ndarray, reference: np.ndarray, devic
     The path's samples within ``AGREE_DISTANCE_M`` of the reference are its overlap; a stretch
     beyond the overlap's first or last sample continues the reference when that overlap end
     lies within ``EXTEND_JOIN_M`` of the reference's own end (not a branch off its middle),
-    less its last ``EXTEND_TRIM_M`` (scans seeds 1000-1009: the side views' path ends are
-    5-10 mm off, the rest of a continuation as good as the chosen path).
+    less its last ``EXTEND_TRIM_M`` (scan seeds 1000-1009: the side views' path ends are
+    5-10 mm off; with the rest of their continuations the path RMS moves by -0.1 to +0.65 mm).
     """
     d, _ = nearest_neighbor(path.astype(np.float32), reference.astype(np.float32), AGREE_DISTANCE_M,
                             device=device)
