@@ -230,6 +230,15 @@ def _feature(points: wp.array(dtype=wp.vec3), i: int, x: int, y: int, width: int
 
 
 @wp.func
+def _above(ii: wp.array(dtype=wp.float64), j: int, add: int) -> wp.float64:
+    # The finished row's sum at j, or +0 (which leaves the row sum's bits as they are: a sum
+    # that starts at +0 is never -0).
+    if add == 1:
+        return ii[j]
+    return wp.float64(0.0)
+
+
+@wp.func
 def _row_sums_covariance(points: wp.array(dtype=wp.vec3), width: int, o: wp.vec3d, y: int,
                          ii: wp.array(dtype=wp.float64), add_row_above: int):
     # _row_sums for the covariance method, all ten channels from one load of the pixel: the same
@@ -267,28 +276,16 @@ def _row_sums_covariance(points: wp.array(dtype=wp.vec3), width: int, o: wp.vec3
             syz = syz + q[1] * q[2]
             szz = szz + q[2] * q[2]
         k = base + (x + 1) * NCH
-        if add_row_above == 1:
-            ii[k + 0] = ii[k - up + 0] + n
-            ii[k + 1] = ii[k - up + 1] + sx
-            ii[k + 2] = ii[k - up + 2] + sy
-            ii[k + 3] = ii[k - up + 3] + sz
-            ii[k + 4] = ii[k - up + 4] + sxx
-            ii[k + 5] = ii[k - up + 5] + sxy
-            ii[k + 6] = ii[k - up + 6] + sxz
-            ii[k + 7] = ii[k - up + 7] + syy
-            ii[k + 8] = ii[k - up + 8] + syz
-            ii[k + 9] = ii[k - up + 9] + szz
-        else:
-            ii[k + 0] = n
-            ii[k + 1] = sx
-            ii[k + 2] = sy
-            ii[k + 3] = sz
-            ii[k + 4] = sxx
-            ii[k + 5] = sxy
-            ii[k + 6] = sxz
-            ii[k + 7] = syy
-            ii[k + 8] = syz
-            ii[k + 9] = szz
+        ii[k + 0] = _above(ii, k - up + 0, add_row_above) + n
+        ii[k + 1] = _above(ii, k - up + 1, add_row_above) + sx
+        ii[k + 2] = _above(ii, k - up + 2, add_row_above) + sy
+        ii[k + 3] = _above(ii, k - up + 3, add_row_above) + sz
+        ii[k + 4] = _above(ii, k - up + 4, add_row_above) + sxx
+        ii[k + 5] = _above(ii, k - up + 5, add_row_above) + sxy
+        ii[k + 6] = _above(ii, k - up + 6, add_row_above) + sxz
+        ii[k + 7] = _above(ii, k - up + 7, add_row_above) + syy
+        ii[k + 8] = _above(ii, k - up + 8, add_row_above) + syz
+        ii[k + 9] = _above(ii, k - up + 9, add_row_above) + szz
         x += 1
 
 
