@@ -270,6 +270,18 @@ def _ring_store(i: int, cnt: int, s: wp.vec3, count: wp.array(dtype=wp.int32), m
         mean[i] = wp.vec3(wp.nan, wp.nan, wp.nan)
 
 
+@wp.func
+def _ring_add(d: wp.vec3, values: wp.array(dtype=wp.vec3), j: int, r0sq: float, r1sq: float, cnt: int,
+              s: wp.vec3):
+    # One target at offset d from the query: its value counts when r0 <= |d| <= r1 and it is finite.
+    d2 = wp.dot(d, d)
+    if d2 >= r0sq and d2 <= r1sq:
+        v = values[j]
+        if finite3(v):
+            return cnt + 1, s + v
+    return cnt, s
+
+
 @wp.kernel(enable_backward=False)
 def _ring_mean(g: GridView, values: wp.array(dtype=wp.vec3), queries: wp.array(dtype=wp.vec3), r0sq: float,
                r1sq: float, count: wp.array(dtype=wp.int32), mean: wp.array(dtype=wp.vec3), n: int, chunk: int):
@@ -287,13 +299,7 @@ def _ring_mean(g: GridView, values: wp.array(dtype=wp.vec3), queries: wp.array(d
                     w = column_window(g, c[0] + wp.int64(dx), c[1] + wp.int64(dy), c[2])
                     k = w[0]
                     while k < w[1]:
-                        d = g.pos[k] - q
-                        d2 = wp.dot(d, d)
-                        if d2 >= r0sq and d2 <= r1sq:
-                            v = values[g.idx[k]]
-                            if finite3(v):
-                                cnt += 1
-                                s += v
+                        cnt, s = _ring_add(g.pos[k] - q, values, g.idx[k], r0sq, r1sq, cnt, s)
                         k += 1
         _ring_store(i, cnt, s, count, mean)
         i += 1
@@ -311,13 +317,7 @@ def _ring_mean_all(targets: wp.array(dtype=wp.vec3), values: wp.array(dtype=wp.v
         s = wp.vec3(0.0, 0.0, 0.0)
         if finite3(q):
             for j in range(n_targets):
-                d = targets[j] - q
-                d2 = wp.dot(d, d)
-                if d2 >= r0sq and d2 <= r1sq:
-                    v = values[j]
-                    if finite3(v):
-                        cnt += 1
-                        s += v
+                cnt, s = _ring_add(targets[j] - q, values, j, r0sq, r1sq, cnt, s)
         _ring_store(i, cnt, s, count, mean)
         i += 1
 
@@ -364,7 +364,6 @@ class _Engine(ChunkedEngine):
             self._launch(_radius_query, nq, [self.grid.view, q_d, r2, int(exclude), int(max_nn), int(nearest), *outs])
         return out
 
-
     def ring_mean(self, queries: Any, targets: Any, values: Any, r_inner: float, r_outer: float
                   ) -> tuple[Any, Any]:
         c = self.cache
@@ -383,6 +382,7 @@ class _Engine(ChunkedEngine):
             self.grid.build(t_d, float(r_outer))
             self._launch(_ring_mean, nq, [self.grid.view, v_d, q_d, r0sq, r1sq, count, mean])
         return count, mean
+
 
 _ENGINES = ThreadEngines()  # per device and thread
 
@@ -452,7 +452,6 @@ def radius_count(queries: Any, targets: Any, radius: float, device: str | None =
     return to_host(out["count"], out["count"].shape[0])
 
 
-
 def ring_mean(queries: Any, targets: Any, values: Any, r_inner: float, r_outer: float,
               device: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Mean of the ``values (T, 3)`` of the targets whose distance to each query lies in
@@ -466,6 +465,7 @@ def ring_mean(queries: Any, targets: Any, values: Any, r_inner: float, r_outer: 
     count, mean = _engine(device).ring_mean(queries, targets, values, r_inner, r_outer)
     n = count.shape[0]
     return to_host(count, n), to_host(mean, n).reshape(-1, 3)
+
 
 def _check_radius(r: float, what: str) -> None:
     if not (np.isfinite(r) and r > 0):
