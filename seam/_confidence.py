@@ -79,6 +79,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from weldseam.kernels import nearest_neighbor
+from weldseam.seam._path import unit_tangents
 from weldseam.seam.params import ConfidenceStage, GrooveStage
 
 # term: (value of no evidence, value of full evidence). A ramp may fall (first > second).
@@ -145,11 +146,6 @@ def _ramp(value: float, none: float, full: float) -> float:
     if not np.isfinite(value):
         return 0.0
     return float(np.clip((value - none) / (full - none), 0.0, 1.0))
-
-
-def _tangents(path: np.ndarray) -> np.ndarray:
-    t = np.gradient(path, axis=0) if len(path) > 1 else np.zeros_like(path)
-    return t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
 
 
 def _open_pairs(points: np.ndarray, valid: np.ndarray, pix_a: np.ndarray, pix_b: np.ndarray,
@@ -228,7 +224,7 @@ def interface_evidence(path: np.ndarray, centres: np.ndarray, pairs, ca, cb, loc
     width = max(footprint, band or 0.0)
     point = max(float(np.hypot(sigma, footprint / np.sqrt(3.0))), width / np.sqrt(3.0))
     expected = point / max(paired, 1e-3) / tolerance
-    tangents = _tangents(path)
+    tangents = unit_tangents(path)
     gap_spread, crossing = np.inf, 1.0
     if len(pairs.centres) >= 3:
         dp, k = nearest_neighbor(pairs.centres, path, 4.0 * reach, device=device)

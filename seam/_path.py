@@ -289,6 +289,12 @@ def trim_to_pairs(path: np.ndarray, pair_centres: np.ndarray, device: str | None
     return path[lo:hi]
 
 
+def unit_tangents(path: np.ndarray) -> np.ndarray:
+    """Unit tangents (K, 3) of ``path (K, 3)`` by central differences (zero for one sample)."""
+    t = np.gradient(path, axis=0) if len(path) > 1 else np.zeros_like(path)
+    return t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+
+
 def along_surface(path: np.ndarray, torch: np.ndarray, max_angle_deg: float, half_window: int = 5) -> slice:
     """The longest stretch of ``path (K, 3)`` that runs in the surface whose normals are ``torch (K, 3)``:
     where ``|t_k . n_k|`` (``t_k`` the unit tangent), its median over ``2 half_window + 1``
@@ -298,9 +304,7 @@ def along_surface(path: np.ndarray, torch: np.ndarray, max_angle_deg: float, hal
     an empty slice when none does."""
     if len(path) < 3:
         return slice(0, len(path))
-    tangent = np.gradient(path, axis=0)
-    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
-    off = np.abs((tangent * torch).sum(1))
+    off = np.abs((unit_tangents(path) * torch).sum(1))
     padded = np.pad(off, half_window, mode="edge")
     windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half_window + 1)
     ok = np.median(windows, axis=1) <= np.sin(np.radians(max_angle_deg))
