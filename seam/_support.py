@@ -1,7 +1,8 @@
 """Branch 1, step 2a: the support plane (table) and what stands on it.
 
-The table is the nearest of the large parallel planes in view (RANSAC on a
-uniform pixel subsample, then least-squares refits on its inliers). Its residuals measure the sensor's
+The table is the first of the large planes in view that the camera's optical axis
+meets (sequential RANSAC on a uniform pixel subsample, then least-squares refits on
+its inliers). Its residuals measure the sensor's
 depth noise, modelled as ``sigma(z) = k z^2`` (stereo and ToF noise both grow
 about that fast), so the thresholds below are in noise sigmas, not millimetres
 tuned to one camera.
@@ -49,16 +50,17 @@ TRACK_KEEP = 0.8  # a tracked table plane must still hold this share of the pixe
 
 
 def _support_plane(points: np.ndarray, threshold: float, iterations: int, device: str | None,
-                   rival_angle: float, rival_fraction: float, max_planes: int = 3,
-                   min_fraction: float = 0.05) -> np.ndarray | None:
+                   rival_fraction: float, max_planes: int, min_fraction: float = 0.05) -> np.ndarray | None:
     """The table among the large planes in view: (a, b, c, d), normal towards the camera.
 
     Sequential RANSAC finds up to ``max_planes`` planes holding at least
-    ``min_fraction`` of the pixels each. A floor seen past the table can be as
-    large, and parallel to it; the table is the nearest (smallest ``d``) of the
-    planes within ``rival_angle`` degrees of the largest that hold at least
-    ``rival_fraction`` as many pixels (plates lying on the table are parallel too,
-    and nearer, but much smaller).
+    ``min_fraction`` of the pixels each. A floor seen past the table, or a wall behind
+    it, can hold as many pixels; the table is the first plane the camera's optical axis
+    meets (ray ``t (0, 0, 1)``, at ``t = d / -c``) among those holding at least
+    ``rival_fraction`` as many pixels as the largest: the camera is aimed at the workpiece
+    on the table, so its axis reaches the table before the floor under it or any wall of
+    the room (plates lying on the table are nearer, but hold far fewer pixels). A plane
+    the axis does not meet (``c >= 0``) is taken only when no plane is met.
     """
     remaining = np.ones(len(points), dtype=bool)
     planes = []
@@ -66,7 +68,7 @@ def _support_plane(points: np.ndarray, threshold: float, iterations: int, device
         left = int(remaining.sum())
         if left < min_fraction * len(points):
             break
-        if planes and left < rival_fraction * planes[0][0]:
+        if planes and left < rival_fraction * max(n for n, _ in planes):
             break  # no plane among the rest can hold enough pixels to be a rival: the search ends
         fit = fit_plane(points[remaining], RansacParams(distance_threshold=threshold, max_iterations=iterations,
                                                         seed=k), device=device)
@@ -80,10 +82,13 @@ def _support_plane(points: np.ndarray, threshold: float, iterations: int, device
         remaining[idx[fit.inliers]] = False
     if not planes:
         return None
-    most, dominant = planes[0]
-    parallel = np.cos(np.radians(rival_angle))
-    rivals = [p for n, p in planes if abs(float(p[:3] @ dominant[:3])) > parallel and n >= rival_fraction * most]
-    return min(rivals, key=lambda p: p[3])
+    most = max(n for n, _ in planes)
+    rivals = [p for n, p in planes if n >= rival_fraction * most]
+
+    def along_axis(p: np.ndarray) -> float:
+        return float(p[3] / -p[2]) if p[2] < -1e-6 else np.inf
+
+    return min(rivals, key=along_axis)
 
 
 def plane_height_params(table) -> PlaneHeightParams:
@@ -130,8 +135,8 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
         if count >= TRACK_KEEP * tracked.inliers:
             plane, refits, held, found_by = refit, 1, tracked.inliers, "tracked"
     if plane is None:
-        plane = _support_plane(coarse, thr0, params.table.max_iterations, device, params.table.rival_angle,
-                               params.table.rival_fraction)
+        plane = _support_plane(coarse, thr0, params.table.max_iterations, device, params.table.rival_fraction,
+                               params.table.max_planes)
     if plane is None:
         return None
     for _ in range(refits):

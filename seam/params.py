@@ -46,11 +46,15 @@ class TableStage:
     """Floor (m) of the grow threshold, whatever the noise estimate says."""
     max_object_height: float = 0.6
     """Taller things (walls, people) are not on the table (m)."""
-    rival_angle: float = 15.0
-    """Planes within this angle (deg) of the largest are parallel to it (a floor seen past the table)."""
     rival_fraction: float = 0.4
-    """A parallel plane nearer than the largest is the table when it holds at least this fraction
-    of the largest plane's pixels (plates lying on the table hold far fewer)."""
+    """The table is the first plane the camera's optical axis meets among those holding at least
+    this fraction of the largest plane's pixels (a floor seen past the table and the walls behind
+    it are farther along the axis; plates lying on the table are nearer but hold far fewer)."""
+    max_planes: int = 6
+    """Planes the sequential RANSAC may take out of the view before it picks the table among
+    them: a room's floor and two walls can each be larger in the image than the table (a camera
+    at 30 deg elevation, 1 m away, sees a corner of the room past it). The search stops earlier
+    once the pixels left could not hold a rival of the largest plane."""
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,111 @@
+"""The support plane: the table, not the floor under it or a wall of the room behind it.
+
+The scene is ray-cast here (planes and boxes, analytic intersections), not by the simulator:
+a small table in a room corner, seen from 1 m at 30 deg elevation, so that the floor and both
+walls each hold more pixels of the image than the table does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from weldseam.cloud import CameraIntrinsics, Frame
+from weldseam.seam import SeamExtractor
+
+W, H, F = 256, 212, 183.0  # a Kinect v2's field of view at half resolution
+TABLE_HALF = (0.4, 0.3)   # m, the table top's half extents (world x, y); its top is z = 0
+FLOOR_Z = -0.75
+BACK_WALL_Y, SIDE_WALL_X = 0.8, -0.7
+BOX = ((-0.06, -0.05, 0.0), (0.06, 0.05, 0.08))  # the object standing on the table (min, max corners)
+
+
+def _camera(distance=1.0, elevation_deg=30.0, azimuth_deg=-70.0):
+    """World-from-camera rotation (columns: camera x, y, z) and the camera's position."""
+    el, az = np.radians(elevation_deg), np.radians(azimuth_deg)
+    eye = distance * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    forward = -eye / np.linalg.norm(eye)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    return np.stack([right, down, forward], axis=1), eye
+
+
+def _hit_plane(origin, dirs, normal, offset):
+    """Ray parameter where ``normal . x = offset`` (inf where the ray runs away from it)."""
+    den = dirs @ normal
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (offset - origin @ normal) / den
+    return np.where(t > 1e-6, t, np.inf)
+
+
+def _hit_box(origin, dirs, lo, hi):
+    """Ray parameter of the first hit on an axis-aligned box (slab method), inf if none."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = (np.asarray(lo) - origin) / dirs
+        t2 = (np.asarray(hi) - origin) / dirs
+    near = np.nanmax(np.minimum(t1, t2), axis=1)
+    far = np.nanmin(np.maximum(t1, t2), axis=1)
+    return np.where((far >= near) & (near > 1e-6), near, np.inf)
+
+
+def _corner_scene(seed=0):
+    rot, eye = _camera()
+    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
+    rays_cam = np.stack([(u - W / 2) / F, (v - H / 2) / F, np.ones_like(u)], axis=-1).reshape(-1, 3)
+    dirs = rays_cam @ rot.T
+    # The table top is a thin slab so that its rim is seen edge-on like a real one.
+    table = _hit_box(eye, dirs, (-TABLE_HALF[0], -TABLE_HALF[1], -0.03), (TABLE_HALF[0], TABLE_HALF[1], 0.0))
+    surfaces = {
+        "table": table,
+        "box": _hit_box(eye, dirs, *BOX),
+        "floor": _hit_plane(eye, dirs, np.array([0.0, 0.0, 1.0]), FLOOR_Z),
+        "back_wall": _hit_plane(eye, dirs, np.array([0.0, -1.0, 0.0]), -BACK_WALL_Y),
+        "side_wall": _hit_plane(eye, dirs, np.array([1.0, 0.0, 0.0]), SIDE_WALL_X),
+    }
+    names = list(surfaces)
+    ts = np.stack([surfaces[n] for n in names], axis=1)
+    first = np.argmin(ts, axis=1)
+    t = ts[np.arange(len(ts)), first]
+    z_cam = t * rays_cam[:, 2]
+    rng = np.random.default_rng(seed)
+    z_cam = z_cam + rng.normal(0.0, 0.0015 * z_cam ** 2)  # ToF-like noise, sigma = k z^2
+    points = (rays_cam * z_cam[:, None]).reshape(H, W, 3).astype(np.float32)
+    points[~np.isfinite(t).reshape(H, W)] = np.nan
+    label = np.asarray(names)[first].reshape(H, W)
+    return Frame(points=points, intrinsics=CameraIntrinsics(W, H, F, F, W / 2, H / 2)), label
+
+
+def test_the_corner_scene_is_one_where_the_table_is_not_the_largest_plane():
+    _, label = _corner_scene()
+    counts = {n: int((label == n).sum()) for n in ("table", "floor", "back_wall", "side_wall", "box")}
+    # What makes the case: the table is outsized by the floor and by a wall, and a search that
+    # stops after three planes never reaches it.
+    assert counts["floor"] > counts["table"] and max(counts["back_wall"], counts["side_wall"]) > counts["table"], counts
+    assert counts["box"] > 200, counts
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_object_on_the_table_is_found_whatever_outsizes_the_table(seed):
+    frame, label = _corner_scene(seed)
+    result = SeamExtractor(device="cpu")(frame)
+    objects = result.debug["object_mask"]
+    box = label == "box"
+    # What stands on the table is the box (less its rim rows, which the flying-pixel and
+    # height tests may take), and not the table top seen from a wall or the floor.
+    assert (objects & box).sum() >= 0.8 * box.sum(), (result.reason, (objects & box).sum(), box.sum())
+    assert (objects & ~box).sum() <= 0.05 * box.sum(), (objects & ~box).sum()
+
+
+def test_a_cylinder_in_a_room_corner_gets_its_seam():
+    from weldseam.seam import score_seam
+    from weldseam.sim import render_scene
+
+    # Simulated at 30 deg elevation, 1.07 m away: the floor and two walls of the room corner
+    # each held more pixels than the table, and the seam was "no two parts face each other".
+    scene = render_scene("paper_straight", seed=740004, camera="kinect_v2", profile="wide")
+    result = SeamExtractor(device="cpu")(scene.frame)
+    assert result.ok, result.reason
+    k = scene.frame.intrinsics
+    s = score_seam(result.seam_points, result.path, scene.truth, 0.5 * (k.fx + k.fy))
+    assert s.recall >= 0.8 and s.path_rms_mm <= 3.0, s
