@@ -17,7 +17,8 @@ a box) mostly lacks. With ``P`` the weld path (K, 3), ``t_k`` its unit tangents,
   invalid pixel, or one deeper than the pair's centre by more than 3 noise sigmas
   (``sigma = k z^2``). A gap is open to the camera; an occlusion step (one surface
   in front of another, image-adjacent) or a crease is not. This is the term that
-  says "both rims seen, with the joint between them";
+  says "both rims seen, with the joint between them". In a merged scan's virtual view
+  an empty pixel says nothing, and the midpoint must lie past both rims;
 - ``inliers``: fraction of centre samples within ``path.outlier_distance`` of
   the path (among those within ``4 r``);
 - ``density``: rim points per pixel of path length (``(|A| + |B|) f / L``);
@@ -149,9 +150,16 @@ def _ramp(value: float, none: float, full: float) -> float:
 
 
 def _open_pairs(points: np.ndarray, valid: np.ndarray, pix_a: np.ndarray, pix_b: np.ndarray,
-                centres: np.ndarray, noise_k: float) -> np.ndarray:
+                centres: np.ndarray, noise_k: float, merged_plane: np.ndarray | None = None) -> np.ndarray:
     """Which pairs (flat pixels ``pix_a``, ``pix_b`` of the organized ``points (H, W, 3)``) have
-    a midpoint pixel that is invalid or deeper than their centre by 3 sigma (the module doc); (n,) bool."""
+    a midpoint pixel that is invalid or deeper than their centre by 3 sigma (the module doc); (n,) bool.
+
+    ``merged_plane`` (a, b, c, d), the support plane of a merged scan's virtual view: there the
+    midpoint must also lie lower over that plane than both rims, by 2 sigma. The view's depth is
+    not the sensor's (a side view looks at 45 deg), and a lap's step (the top plate's edge over
+    the lower plate) puts the midpoint on the lower plate: deeper than the pair's centre, but at
+    the lower rim's height; a gap shows what lies below both rims (the table, a cut face). (On a
+    sensor's own frames the height test would refuse what a gap shows there by its depth alone.)"""
     if len(pix_a) == 0:
         return np.zeros(0, dtype=bool)
     h, w = valid.shape
@@ -163,7 +171,17 @@ def _open_pairs(points: np.ndarray, valid: np.ndarray, pix_a: np.ndarray, pix_b:
     z_mid = points[ym, xm, 2].astype(np.float64)
     z_c = centres[:, 2]
     sigma = noise_k * z_c ** 2
-    seen_past = ~valid[ym, xm] | ~np.isfinite(z_mid) | (z_mid > z_c + 3.0 * sigma)
+    with np.errstate(invalid="ignore"):  # NaN midpoints compare False
+        deeper = z_mid > z_c + 3.0 * sigma
+        seen_past = ~valid[ym, xm] | ~np.isfinite(z_mid) | deeper
+        if merged_plane is not None:
+            n, d = np.asarray(merged_plane[:3], np.float64), float(merged_plane[3])
+
+            def height(y, x):
+                return points[y, x].astype(np.float64) @ n + d
+
+            lower = height(ym, xm) < np.minimum(height(ya, xa), height(yb, xb)) - 2.0 * sigma
+            seen_past = ~valid[ym, xm] | ~np.isfinite(z_mid) | (deeper & lower)
     return apart & seen_past
 
 
@@ -187,7 +205,7 @@ def interface_evidence(path: np.ndarray, centres: np.ndarray, pairs, ca, cb, loc
                        seam_count: int, footprint: float, params, device: str | None,
                        points: np.ndarray, valid: np.ndarray, noise_k: float, share: float,
                        side: np.ndarray | None = None, band: float | None = None,
-                       half_pixels: tuple[int, int] | None = None) -> Evidence:
+                       half_pixels: tuple[int, int] | None = None, merged_plane: np.ndarray | None = None) -> Evidence:
     """Evidence terms of a two-part seam (see the module docstring).
 
     ``path (K, 3)``, ``centres (n, 3)``, ``pairs`` (:class:`_interface.Pairs`), ``ca``, ``cb``
@@ -196,13 +214,15 @@ def interface_evidence(path: np.ndarray, centres: np.ndarray, pairs, ca, cb, loc
     the depth noise model (``sigma = k z^2``), ``share`` the halves' share of the largest object,
     ``side (H, W)`` the halves' pixels (1 half A, 2 half B, 0 neither; None: no contrast term),
     ``band`` the rim band (m) the rims were taken from (None: one ``footprint``),
-    ``half_pixels`` the two halves' pixel counts (None: no span term).
+    ``half_pixels`` the two halves' pixel counts (None: no span term), ``merged_plane`` the
+    support plane where the pixels are a merged scan's virtual view (``_open_pairs``).
     """
     reach = max(0.003, 1.5 * footprint)
     length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
     d, _ = nearest_neighbor(path, centres, reach, device=device)
     supported = float(np.isfinite(d).mean())
-    is_open = _open_pairs(points, valid, ca.pixels[pairs.a], cb.pixels[pairs.b], pairs.centres, noise_k)
+    is_open = _open_pairs(points, valid, ca.pixels[pairs.a], cb.pixels[pairs.b], pairs.centres, noise_k,
+                          merged_plane=merged_plane)
     open_ = 0.0
     if is_open.any():
         d, _ = nearest_neighbor(path, pairs.centres[is_open], reach, device=device)

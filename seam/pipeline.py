@@ -194,7 +194,8 @@ class SeamExtractor:
                 contact.reason = f"gap route: {work.reason or 'one part only'}; contact route: {contact.reason}"
             return contact
         result = self._interface(work, normals, focal, timer, meta, dbg, fail, points, valid, support.noise_k,
-                                 camera if sensor_grid else None, sensor_grid)
+                                 camera if sensor_grid else None, sensor_grid,
+                                 support.plane if frame.meta.get("virtual") else None)
         if result.ok or not contact_ok:
             return result
         # Two parts that are no joint (a stereo shadow splits a T joint's plates, an occluding
@@ -260,11 +261,14 @@ class SeamExtractor:
 
     # -- two halves facing each other across a gap -----------------------------------------
     def _interface(self, work, normals, focal, timer, meta, dbg, fail, points, valid, noise_k,
-                   camera=None, sensor_grid: bool = True) -> SeamResult:
+                   camera=None, sensor_grid: bool = True, merged_plane: np.ndarray | None = None) -> SeamResult:
         """The two-part seam; ``camera`` (the crop's fx, fy, cx, cy) where the pixels are a
         sensor's own grid, None where they are not (no test for the gap's fill then).
         ``sensor_grid`` False (a cloud re-gridded by a virtual camera, each pixel the nearest of
-        the points at the point spacing, not a depth measured along its ray): no noise slack."""
+        the points at the point spacing, not a depth measured along its ray): no noise slack.
+        ``merged_plane`` (a, b, c, d): the support plane of a merged scan's virtual view (None on
+        any other grid), over which what sees past the surface is judged by height
+        (:func:`_confidence._open_pairs`)."""
         p = self.params
         normals_flat = normals.reshape(-1, 3)
         a, b = work.parts
@@ -311,7 +315,7 @@ class SeamExtractor:
         best = None
         for band in bands:
             result = self._rims_to_seam(work, ca, cb, ra, rb, band, footprint, rim_radius, side_of, share,
-                                        timer, meta, dbg, fail, points, valid, noise_k, normals_flat)
+                                        timer, meta, dbg, fail, points, valid, noise_k, normals_flat, merged_plane)
             if best is None or (result.confidence or 0.0) > (best.confidence or 0.0):
                 best = result            # (the surer refusal names the reason)
             if result.ok:
@@ -321,12 +325,13 @@ class SeamExtractor:
 
     def _rims_to_seam(self, work, ca, cb, ra, rb, band: float, footprint: float, rim_radius: float,
                       side_of: np.ndarray, share: float, timer, meta, dbg, fail, points, valid, noise_k,
-                      normals_flat: np.ndarray) -> SeamResult:
+                      normals_flat: np.ndarray, merged_plane: np.ndarray | None = None) -> SeamResult:
         """Rims, mutual pairs, centres, weld path and its torch directions (``normals_flat``
         (H*W, 3): the frame's normals), seam points and confidence of the two-part seam, the
         rims taken from a row ``band`` m wide;
         ``ra``, ``rb``: the rims of the reported seam points; ``side_of (H, W)`` the halves'
-        pixels and ``share`` their share of the largest object (for the confidence)."""
+        pixels and ``share`` their share of the largest object (for the confidence); ``merged_plane``
+        as for :meth:`_interface`."""
         p = self.params
         dbg["band"] = band
         ca = rim_proper(ca, rim_radius, slack=band)
@@ -364,7 +369,8 @@ class SeamExtractor:
         gap = float(np.median(local_gap))
         evidence = interface_evidence(path, centres, pairs, ca, cb, local_gap, len(seam_points), footprint, p,
                                       self.device, points, valid, noise_k, share=share, side=side_of, band=band,
-                                      half_pixels=(len(work.parts[0].pixels), len(work.parts[1].pixels)))
+                                      half_pixels=(len(work.parts[0].pixels), len(work.parts[1].pixels)),
+                                      merged_plane=merged_plane)
         confidence = evidence.confidence()
         dbg["evidence"] = evidence.to_dict()
         timer.lap("confidence")
