@@ -138,6 +138,23 @@ def _side_planes(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footpri
     return planes
 
 
+def _lower_first(planes, path: np.ndarray):
+    """The two side planes ``((c, n), (c, n))`` of a step, the lower (farther) one first: the one
+    farther along the camera's ray (from the origin) through the middle of ``path``. (The planes'
+    own distances from the camera, ``|n . c|``, order them only where they are parallel: 8 deg
+    apart at 0.35 m, a plate's tilt moves that distance by more than its thickness.)"""
+    ray = np.median(path, axis=0)
+    ray = ray / max(float(np.linalg.norm(ray)), 1e-12)
+
+    def along_ray(plane) -> float:
+        c, n = plane
+        den = float(n @ ray)
+        return float(n @ c) / den if abs(den) > 1e-6 else float(abs(n @ c))
+
+    a, b = planes
+    return (a, b) if along_ray(a) > along_ray(b) else (b, a)
+
+
 def _lap_foot(path: np.ndarray, obj: np.ndarray, planes, footprint: float, sigma: float,
               device: str | None) -> np.ndarray | None:
     """A lap's seam from the upper plate's edge, dropped onto the lower plate.
@@ -148,9 +165,7 @@ def _lap_foot(path: np.ndarray, obj: np.ndarray, planes, footprint: float, sigma
     across the seam up to the edge: per path sample, the farthest of those within 3 mm along the
     path (its 95th percentile, across the path towards the lower plate) is where the edge stands
     over the foot. None when the planes are not those of a step or too few inliers are seen."""
-    (ca, na), (cb, nb) = planes
-    lower, upper = ((ca, na), (cb, nb)) if abs(na @ ca) > abs(nb @ cb) else ((cb, nb), (ca, na))
-    (cl, nl), (cu, nu) = lower, upper
+    (cl, nl), (cu, nu) = _lower_first(planes, path)
     d, k = nearest_neighbor(obj, path, 8.0 * footprint, device=device)
     near = np.isfinite(d)
     tol = max(0.002, 3.0 * sigma)
@@ -205,7 +220,7 @@ def _snap(path: np.ndarray, planes, kind: str, footprint: float) -> np.ndarray:
         x0 = np.linalg.solve(a, np.array([na @ ca, nb @ cb, u @ m]))
         q = x0 + ((path - x0) @ u)[:, None] * u
     else:
-        c, n = (ca, na) if abs(na @ ca) > abs(nb @ cb) else (cb, nb)
+        c, n = _lower_first(planes, path)[0]
         den = path @ n
         if np.any(np.abs(den) < 1e-9):
             return path
