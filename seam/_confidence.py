@@ -18,7 +18,7 @@ a box) mostly lacks. With ``P`` the weld path (K, 3), ``t_k`` its unit tangents,
   (``sigma = k z^2``). A gap is open to the camera; an occlusion step (one surface
   in front of another, image-adjacent) or a crease is not. This is the term that
   says "both rims seen, with the joint between them". In a merged scan's virtual view
-  an empty pixel says nothing, and the midpoint must lie past both rims;
+  a measured midpoint must also lie lower over the support plane than both rims;
 - ``inliers``: fraction of centre samples within ``path.outlier_distance`` of
   the path (among those within ``4 r``);
 - ``density``: rim points per pixel of path length (``(|A| + |B|) f / L``);
@@ -173,16 +173,14 @@ def _open_pairs(points: np.ndarray, valid: np.ndarray, pix_a: np.ndarray, pix_b:
     sigma = noise_k * z_c ** 2
     with np.errstate(invalid="ignore"):  # NaN midpoints compare False
         deeper = z_mid > z_c + 3.0 * sigma
-        seen_past = ~valid[ym, xm] | ~np.isfinite(z_mid) | deeper
         if merged_plane is not None:
             n, d = np.asarray(merged_plane[:3], np.float64), float(merged_plane[3])
 
             def height(y, x):
                 return points[y, x].astype(np.float64) @ n + d
 
-            lower = height(ym, xm) < np.minimum(height(ya, xa), height(yb, xb)) - 2.0 * sigma
-            seen_past = ~valid[ym, xm] | ~np.isfinite(z_mid) | (deeper & lower)
-    return apart & seen_past
+            deeper &= height(ym, xm) < np.minimum(height(ya, xa), height(yb, xb)) - 2.0 * sigma
+    return apart & (~valid[ym, xm] | ~np.isfinite(z_mid) | deeper)
 
 
 def _off_surface(side: np.ndarray, pix_a: np.ndarray, pix_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
