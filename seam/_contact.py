@@ -143,12 +143,11 @@ def _lower_first(planes, path: np.ndarray):
     farther along the camera's ray (from the origin) through the middle of ``path``. (The planes'
     own distances from the camera, ``|n . c|``, order them only where they are parallel: 8 deg
     apart at 0.35 m, a plate's tilt moves that distance by more than its thickness.)"""
-    ray = np.median(path, axis=0)
-    ray = ray / max(float(np.linalg.norm(ray)), 1e-12)
+    m = np.median(path, axis=0)
 
-    def along_ray(plane) -> float:
+    def along_ray(plane) -> float:  # t of the plane's point t m on the ray (the same scale for both)
         c, n = plane
-        den = float(n @ ray)
+        den = float(n @ m)
         return float(n @ c) / den if abs(den) > 1e-6 else float(abs(n @ c))
 
     a, b = planes
