@@ -28,6 +28,7 @@ from weldseam.seam._groove import (MAD_TO_SIGMA, FootMarks, GrooveMarks, _robust
 from weldseam.seam._confidence import contact_confidence
 from weldseam.seam._path import fit_path
 
+MIN_LINE_MARKS = 10  # marks a candidate line needs at least
 MIN_MARKED = 0.6     # fraction of the curve's length with marks within 3 px
 MIN_MARKS_PER_PIXEL = 0.8
 MIN_BALANCE = 0.2    # the smaller side of the object holds at least this fraction
@@ -298,10 +299,13 @@ def _foot_line(foot: FootMarks, obj: np.ndarray, noise_k: float, params, device:
 def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, concave: np.ndarray,
                  normals: np.ndarray, noise_k: float, focal: float, params, device: str | None,
                  groove: GrooveMarks | None = None, camera: tuple[float, float, float, float] | None = None,
-                 why: list | None = None, valid: np.ndarray | None = None) -> ContactLine | None:
+                 why: list | None = None, valid: np.ndarray | None = None,
+                 outline: np.ndarray | None = None) -> ContactLine | None:
     """The contact line on the workpiece object ``obj`` (its flat pixel indices, from
     :func:`workpiece_object`; None: there is none); ``groove`` adds its marks and the groove
-    evidence (``camera``: fx, fy, cx, cy of the crop's pixels)."""
+    evidence (``camera``: fx, fy, cx, cy of the crop's pixels). ``outline`` (H, W): the mask the
+    groove marks were found on (the object with the pixels inside its outline,
+    :func:`_groove.with_gap_pixels`), which marks must lie 2 px inside; default the object."""
     shape = jumps.shape
     flat = points.reshape(-1, 3)
     best = None
@@ -312,7 +316,7 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
     mask = np.zeros(jumps.size, dtype=bool)
     mask[obj] = True
     mask = mask.reshape(shape)
-    inner = erode(mask, 2)
+    inner = erode(mask if outline is None else outline, 2)
     crease = concave & inner
     # Candidate mark sets: the three strongest lines of groove marks (linked and checked for
     # lining up in ``_groove``), or without them the creases and depth jumps inside the object.
@@ -322,8 +326,8 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
         candidates = [(np.flatnonzero(((groove.marks if groove is not None else crease)
                                        | (jumps & inner)).reshape(-1)), False)]
     for idx, linked in candidates:
-        if len(idx) < 10:
-            why.append("contact line: fewer than 10 marks on the object")
+        if len(idx) < MIN_LINE_MARKS:
+            why.append(f"contact line: fewer than {MIN_LINE_MARKS} marks on the object")
             continue
         marks = flat[idx].astype(np.float64)
         z = float(np.median(marks[:, 2]))

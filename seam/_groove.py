@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from weldseam.cloud.pixels import dilate, erode
+from weldseam.cloud.pixels import dilate, erode, shift
 from weldseam.kernels.line_filter import LineFilterParams, line_means
 from weldseam.kernels.local_fit import LocalFitParams, local_plane_residual
 
@@ -142,6 +142,33 @@ def _lines(marks: np.ndarray, ang: np.ndarray, strength: np.ndarray, half: int, 
             out.append((float(wgt[sel].sum()), flat[sel]))
     out.sort(key=lambda x: -x[0])
     return [f for _, f in out]
+
+
+def with_gap_pixels(obj_mask: np.ndarray, points: np.ndarray, reach: int = 2) -> np.ndarray:
+    """``obj_mask (H, W)`` with every measured pixel that the object mask left out inside a slit
+    of it, deeper than the object on both sides: the nearest object pixel within ``reach`` px
+    along a row, a column or a diagonal, either way, lies nearer the camera than it does.
+
+    A gap narrower than a pixel or two is seen only by such pixels: each sees into the gap (the
+    far cut face, or the table under thin plates, whose height leaves it out of the objects) or
+    mixes the rims with what lies below it (which the flying-pixel filter removes), and reads
+    deeper than the surface either side: that is the groove. A mixed pixel behind an occluding
+    edge (a T joint's web seen over its flange) lies between the near and the far surface, not
+    behind both, and stays out, as does what lies beside the object's silhouette."""
+    z = points[..., 2]
+    measured = np.isfinite(z)
+    slit = np.zeros_like(obj_mask)
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        sides = []
+        for sign in (1, -1):
+            nearest = np.full(z.shape, np.nan, dtype=z.dtype)
+            for k in range(reach, 0, -1):   # the nearer pixel overrides the farther
+                on = shift(obj_mask, sign * k * dy, sign * k * dx, False)
+                nearest = np.where(on, shift(z, sign * k * dy, sign * k * dx, np.nan), nearest)
+            sides.append(nearest)
+        with np.errstate(invalid="ignore"):
+            slit |= (z > sides[0]) & (z > sides[1])
+    return obj_mask | (slit & measured)
 
 
 def groove_marks(points: np.ndarray, obj_mask: np.ndarray, focal: float, params, device: str | None

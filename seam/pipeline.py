@@ -53,8 +53,8 @@ from weldseam.cloud.pixels import dilate
 from weldseam.kernels import (EDGELABEL_HIGH_CURVATURE, EdgeParams, FacingSearch, LabelProximity, NormalParams,
                               PlaneFit, detect_edges, estimate_normals, nearest_neighbor, resolve_device)
 from weldseam.seam._confidence import contact_confidence, interface_evidence
-from weldseam.seam._contact import find_contact, workpiece_object
-from weldseam.seam._groove import groove_marks
+from weldseam.seam._contact import MIN_LINE_MARKS, find_contact, workpiece_object
+from weldseam.seam._groove import groove_marks, with_gap_pixels
 from weldseam.seam._interface import drop_fill, mutual_pairs, rim_candidates, rim_proper, shift_radius
 from weldseam.seam._parts import find_workpiece
 from weldseam.seam._path import (SurfaceSamples, along_surface, either_side, fit_path, gap_along, seam_centres,
@@ -399,16 +399,26 @@ class SeamExtractor:
         # The marks of a joint without a visible gap, on the workpiece object only.
         groove = None
         obj = workpiece_object(points.reshape(-1, 3), work.objects)
+        outline = None
         if obj is not None and camera is not None:
             obj_mask = np.zeros(work.jumps.size, dtype=bool)
             obj_mask[obj] = True
-            groove = groove_marks(points, obj_mask.reshape(work.jumps.shape), focal, p, self.device)
+            obj_mask = obj_mask.reshape(work.jumps.shape)
+            groove = groove_marks(points, obj_mask, focal, p, self.device)
+            if not any(len(f) >= MIN_LINE_MARKS for f in (groove.lines[:3] if groove is not None else [])):
+                # No line on the object's own pixels: a gap narrower than two pixels is seen only
+                # by the pixels inside it, which the object mask leaves out. Only then: beside an
+                # occluding edge, mixed pixels pass the same test and would outshine a crease.
+                wider = with_gap_pixels(obj_mask, points)
+                seen = groove_marks(points, wider, focal, p, self.device) if wider.sum() > obj_mask.sum() else None
+                if seen is not None and any(len(f) >= MIN_LINE_MARKS for f in seen.lines[:3]):
+                    groove, outline = seen, wider
             if groove is not None:
                 dbg["groove_marks"] = dbg["roi"].paste(groove.marks)
         timer.lap("groove")
         why: list[str] = []
         line = find_contact(points, obj, work.jumps, work.concave, normals, noise_k, focal, p,
-                            self.device, groove=groove, camera=camera, why=why, valid=valid)
+                            self.device, groove=groove, camera=camera, why=why, valid=valid, outline=outline)
         timer.lap("contact")
         if line is None:
             return fail("; ".join([work.reason or "one part only", *why[:1]]))
