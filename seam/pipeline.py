@@ -410,7 +410,10 @@ class SeamExtractor:
                 # by the pixels inside it, which the object mask leaves out. Only then: beside an
                 # occluding edge, mixed pixels pass the same test and would outshine a crease.
                 wider = with_gap_pixels(obj_mask, points)
-                seen = groove_marks(points, wider, focal, p, self.device) if wider.sum() > obj_mask.sum() else None
+                # (Fewer slit pixels than a line's marks can hardly make one, and the pass costs a
+                # groove stage, 5-10 ms.)
+                added = int(wider.sum() - obj_mask.sum())
+                seen = groove_marks(points, wider, focal, p, self.device) if added >= MIN_LINE_MARKS else None
                 if seen is not None and any(len(f) >= MIN_LINE_MARKS for f in seen.lines[:3]):
                     groove, outline = seen, wider
             if groove is not None:
