@@ -152,9 +152,11 @@ def with_gap_pixels(obj_mask: np.ndarray, points: np.ndarray, reach: int = 2) ->
     A gap narrower than a pixel or two is seen only by such pixels: each sees into the gap (the
     far cut face, or the table under thin plates, whose height leaves it out of the objects) or
     mixes the rims with what lies below it (which the flying-pixel filter removes), and reads
-    deeper than the surface either side: that is the groove. A mixed pixel behind an occluding
-    edge (a T joint's web seen over its flange) lies between the near and the far surface, not
-    behind both, and stays out, as does what lies beside the object's silhouette."""
+    deeper than the surface either side: that is the groove. Across an occluding edge (a T joint's
+    web seen over its flange) a mixed pixel lies between the near and the far surface, not behind
+    both; along a jagged edge it can have the web on both sides and pass, which is why the
+    pipeline looks here only where the object alone shows no line. What lies beside the object's
+    silhouette has the object on one side only."""
     z = points[..., 2]
     measured = np.isfinite(z)
     slit = np.zeros_like(obj_mask)
