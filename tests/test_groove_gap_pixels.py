@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from raycast import hit_box, look_at_origin
+
 from weldseam.cloud import CameraIntrinsics, Frame
 from weldseam.seam import SeamExtractor
 from weldseam.seam._groove import with_gap_pixels
@@ -21,35 +23,16 @@ GAP, THICK = 0.0025, 0.004      # m
 PLATE = (0.09, 0.07)            # m, each plate's extent across and along the seam (x, y)
 
 
-def _camera(distance=0.7, elevation_deg=55.0, azimuth_deg=-110.0):
-    el, az = np.radians(elevation_deg), np.radians(azimuth_deg)
-    eye = distance * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    forward = -eye / np.linalg.norm(eye)
-    right = np.cross(forward, [0.0, 0.0, 1.0])
-    right /= np.linalg.norm(right)
-    down = np.cross(forward, right)
-    return np.stack([right, down, forward], axis=1), eye
-
-
-def _hit_box(origin, dirs, lo, hi):
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1 = (np.asarray(lo) - origin) / dirs
-        t2 = (np.asarray(hi) - origin) / dirs
-    near = np.nanmax(np.minimum(t1, t2), axis=1)
-    far = np.nanmin(np.maximum(t1, t2), axis=1)
-    return np.where((far >= near) & (near > 1e-6), near, np.inf)
-
-
 def _tight_butt_frame(seed):
-    rot, eye = _camera()
+    rot, eye = look_at_origin(0.7, 55.0, -110.0)
     v, u = np.mgrid[0:H, 0:W].astype(np.float64)
     rays_cam = np.stack([(u - W / 2) / F, (v - H / 2) / F, np.ones_like(u)], axis=-1).reshape(-1, 3)
     dirs = rays_cam @ rot.T
     g = GAP / 2
     ts = np.stack([
-        _hit_box(eye, dirs, (-0.5, -0.4, -0.03), (0.5, 0.4, 0.0)),                      # table top
-        _hit_box(eye, dirs, (-PLATE[0] - g, -PLATE[1] / 2, 0.0), (-g, PLATE[1] / 2, THICK)),
-        _hit_box(eye, dirs, (g, -PLATE[1] / 2, 0.0), (PLATE[0] + g, PLATE[1] / 2, THICK)),
+        hit_box(eye, dirs, (-0.5, -0.4, -0.03), (0.5, 0.4, 0.0)),                      # table top
+        hit_box(eye, dirs, (-PLATE[0] - g, -PLATE[1] / 2, 0.0), (-g, PLATE[1] / 2, THICK)),
+        hit_box(eye, dirs, (g, -PLATE[1] / 2, 0.0), (PLATE[0] + g, PLATE[1] / 2, THICK)),
     ], axis=1)
     t = ts.min(axis=1)
     hit = np.isfinite(t)

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from raycast import hit_box, hit_plane, look_at_origin
+
 from weldseam.cloud import CameraIntrinsics, Frame
 from weldseam.seam import SeamExtractor
 
@@ -21,32 +23,7 @@ BOX = ((-0.06, -0.05, 0.0), (0.06, 0.05, 0.08))  # the object standing on the ta
 
 
 def _camera(distance=1.0, elevation_deg=30.0, azimuth_deg=-70.0):
-    """World-from-camera rotation (columns: camera x, y, z) and the camera's position."""
-    el, az = np.radians(elevation_deg), np.radians(azimuth_deg)
-    eye = distance * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    forward = -eye / np.linalg.norm(eye)
-    right = np.cross(forward, [0.0, 0.0, 1.0])
-    right /= np.linalg.norm(right)
-    down = np.cross(forward, right)
-    return np.stack([right, down, forward], axis=1), eye
-
-
-def _hit_plane(origin, dirs, normal, offset):
-    """Ray parameter where ``normal . x = offset`` (inf where the ray runs away from it)."""
-    den = dirs @ normal
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (offset - origin @ normal) / den
-    return np.where(t > 1e-6, t, np.inf)
-
-
-def _hit_box(origin, dirs, lo, hi):
-    """Ray parameter of the first hit on an axis-aligned box (slab method), inf if none."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1 = (np.asarray(lo) - origin) / dirs
-        t2 = (np.asarray(hi) - origin) / dirs
-    near = np.nanmax(np.minimum(t1, t2), axis=1)
-    far = np.nanmin(np.maximum(t1, t2), axis=1)
-    return np.where((far >= near) & (near > 1e-6), near, np.inf)
+    return look_at_origin(distance, elevation_deg, azimuth_deg)
 
 
 def _corner_scene(seed=0):
@@ -55,13 +32,13 @@ def _corner_scene(seed=0):
     rays_cam = np.stack([(u - W / 2) / F, (v - H / 2) / F, np.ones_like(u)], axis=-1).reshape(-1, 3)
     dirs = rays_cam @ rot.T
     # The table top is a thin slab so that its rim is seen edge-on like a real one.
-    table = _hit_box(eye, dirs, (-TABLE_HALF[0], -TABLE_HALF[1], -0.03), (TABLE_HALF[0], TABLE_HALF[1], 0.0))
+    table = hit_box(eye, dirs, (-TABLE_HALF[0], -TABLE_HALF[1], -0.03), (TABLE_HALF[0], TABLE_HALF[1], 0.0))
     surfaces = {
         "table": table,
-        "box": _hit_box(eye, dirs, *BOX),
-        "floor": _hit_plane(eye, dirs, np.array([0.0, 0.0, 1.0]), FLOOR_Z),
-        "back_wall": _hit_plane(eye, dirs, np.array([0.0, -1.0, 0.0]), -BACK_WALL_Y),
-        "side_wall": _hit_plane(eye, dirs, np.array([1.0, 0.0, 0.0]), SIDE_WALL_X),
+        "box": hit_box(eye, dirs, *BOX),
+        "floor": hit_plane(eye, dirs, np.array([0.0, 0.0, 1.0]), FLOOR_Z),
+        "back_wall": hit_plane(eye, dirs, np.array([0.0, -1.0, 0.0]), -BACK_WALL_Y),
+        "side_wall": hit_plane(eye, dirs, np.array([1.0, 0.0, 0.0]), SIDE_WALL_X),
     }
     names = list(surfaces)
     ts = np.stack([surfaces[n] for n in names], axis=1)
