@@ -709,6 +709,10 @@ def _consistent(other: SeamResult, chosen: SeamResult, view: VirtualView, device
     return near | (~np.isfinite(d) & hidden)
 
 
+def _groove_line(result: SeamResult) -> bool:
+    return result.joint == "butt" and not result.gap_m > 0
+
+
 def _rank(result: SeamResult) -> tuple[int, float]:
     # A seam across a gap beats a contact line (the organized pipeline tries contact lines only
     # when no two parts face each other); then the longer seam.
@@ -789,6 +793,9 @@ def extract_support_plane(points: np.ndarray, options: ScanOptions, params, devi
                 if t is not None:
                     seen.append((k, tilt, t[0], t[1]))
     found = [t for t in seen if usable(t)]
+    # A groove line (a tight butt's: no gap seen) only where no view shows anything else: seen from
+    # above, a gap that the side views see open can leave a line of slit pixels too.
+    found = [t for t in found if not _groove_line(t[2])] or found
     if found:
         k_best, tilt_best, best, view = max(found, key=lambda t: (t[1] == 0.0,) + _rank(t[2]))
         if tilt_best != 0.0 or not any(t[0] == k_best and t[1] == 0.0 and t[2].ok for t in seen):
