@@ -338,7 +338,10 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     # A lap's step lies between two plates, so it is as high 8-16 px from the line as 2-8 px
     # from it; a step in the near band only is a slope or an edge beside the line, not a lap.
     lap_height = step if not np.isfinite(step_far) else min(step, step_far)
-    lap_step = _ramp(lap_height, g.min_step, 2.0 * g.min_step) * float(step <= g.max_step)
+    # And no higher than a lap's step in either band: a curved surface's offset from the plane
+    # fitted beside the line grows with the square of the distance (a tight gap's cylinder: 20 mm
+    # near, 53 mm far), two plates' only with their tilt.
+    lap_step = _ramp(lap_height, g.min_step, 2.0 * g.min_step) * float(far <= g.max_step)
     flush = _ramp(far, 0.35 * g.min_step, 0.15 * g.min_step)
     scores["behind"] = behind
     # The corner test needs the side planes (only measured with the groove marks and the camera):

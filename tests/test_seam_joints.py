@@ -97,6 +97,13 @@ def test_crease_and_lap_keys():
     assert joint == "lap" and conf >= 0.4
     # A step in the near band only (none 8-16 px out) is an edge beside the line, not a lap.
     assert contact_confidence(lap | {"step_far_m": 0.0009})[0] < 0.4
+    # A curved surface beside the line (a tight gap's cylinder, held-out seed 730019): its offset
+    # from the near band's plane grows with the square of the distance, 20 mm near and 53 mm far,
+    # higher than any lap's step; it was a lap 6.8 mm off the seam at confidence 0.46.
+    cylinder = lap | {"side_angle": 16.4, "step_m": 0.0202, "step_far_m": 0.0532, "groove_sigma": 6.0,
+                      "residual_px": 1.14, "marked": 0.82, "marks_per_pixel": 0.69, "balance": 0.33}
+    assert contact_confidence(cylinder)[0] < 0.4
+    assert contact_confidence(cylinder | {"step_far_m": 0.025})[2] == "lap"
 
 
 def test_a_t_joint_whose_web_face_is_seen_at_grazing_incidence_gets_its_seam_on_the_foot():
