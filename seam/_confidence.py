@@ -302,7 +302,7 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     - **step** (lap): parallel sides (``side_angle`` at most 10-20 degrees) a step apart
       (``step_m``, side B's median distance to side A's plane, and no less 8-16 px out,
       ``step_far_m``: a lap's step lies between two plates; ``groove.min_step`` to twice that
-      is the ramp, above ``groove.max_step`` no lap), the line lying behind its flanks
+      is the ramp, above ``groove.max_step`` in either band no lap), the line lying behind its flanks
       (``groove_sigma``, ``_groove.groove_strength``) and ``residual_px``;
     - **foot** (a web or plate standing on the workpiece plane, its face unseen: terms from
       ``_contact._foot_line``): the standing surface ``foot_height_m`` above the plane
