@@ -710,6 +710,7 @@ def _consistent(other: SeamResult, chosen: SeamResult, view: VirtualView, device
 
 
 def _groove_line(result: SeamResult) -> bool:
+    """A tight butt's contact line: a "butt" with no gap seen (``_rank`` counts it as a butt)."""
     return result.joint == "butt" and not result.gap_m > 0
 
 

@@ -393,29 +393,34 @@ class SeamExtractor:
                           confidence=confidence, timings_ms=timer.total(), debug=dbg, **meta)
 
     # -- one object holding both halves ------------------------------------------------------
+    def _groove(self, points: np.ndarray, obj_mask: np.ndarray, focal: float):
+        """The groove marks of the workpiece object ``obj_mask (H, W)`` and the mask they were found
+        on (None: the object's own). Where the object's own pixels hold no line, a gap narrower
+        than two pixels is seen only by the pixels inside it, which the object mask leaves out:
+        then they are looked at too. Only then: beside an occluding edge, mixed pixels pass the
+        same test and would outshine a crease."""
+        p = self.params
+        groove = groove_marks(points, obj_mask, focal, p, self.device)
+        if _holds_a_line(groove):
+            return groove, None
+        wider = with_gap_pixels(obj_mask, points)
+        # Fewer slit pixels than a line's marks can hardly make one, and the pass costs a groove
+        # stage, 5-10 ms.
+        if int(wider.sum() - obj_mask.sum()) < MIN_LINE_MARKS:
+            return groove, None
+        seen = groove_marks(points, wider, focal, p, self.device)
+        return (seen, wider) if _holds_a_line(seen) else (groove, None)
+
     def _contact(self, points, work, normals, noise_k, focal, timer, meta, dbg, fail, camera=None,
                  valid=None) -> SeamResult:
         p = self.params
         # The marks of a joint without a visible gap, on the workpiece object only.
-        groove = None
+        groove = outline = None
         obj = workpiece_object(points.reshape(-1, 3), work.objects)
-        outline = None
         if obj is not None and camera is not None:
             obj_mask = np.zeros(work.jumps.size, dtype=bool)
             obj_mask[obj] = True
-            obj_mask = obj_mask.reshape(work.jumps.shape)
-            groove = groove_marks(points, obj_mask, focal, p, self.device)
-            if not any(len(f) >= MIN_LINE_MARKS for f in (groove.lines[:3] if groove is not None else [])):
-                # No line on the object's own pixels: a gap narrower than two pixels is seen only
-                # by the pixels inside it, which the object mask leaves out. Only then: beside an
-                # occluding edge, mixed pixels pass the same test and would outshine a crease.
-                wider = with_gap_pixels(obj_mask, points)
-                # (Fewer slit pixels than a line's marks can hardly make one, and the pass costs a
-                # groove stage, 5-10 ms.)
-                added = int(wider.sum() - obj_mask.sum())
-                seen = groove_marks(points, wider, focal, p, self.device) if added >= MIN_LINE_MARKS else None
-                if seen is not None and any(len(f) >= MIN_LINE_MARKS for f in seen.lines[:3]):
-                    groove, outline = seen, wider
+            groove, outline = self._groove(points, obj_mask.reshape(work.jumps.shape), focal)
             if groove is not None:
                 dbg["groove_marks"] = dbg["roi"].paste(groove.marks)
         timer.lap("groove")
@@ -453,3 +458,9 @@ class SeamExtractor:
         return SeamResult("ok", seam_points=seam_points, seam_side=np.zeros(len(seam_points), np.int8),
                           path=path, torch_dir=torch, length_m=length, gap_m=0.0, joint=joint or line.kind,
                           confidence=confidence, timings_ms=timer.total(), debug=dbg, **meta)
+
+
+def _holds_a_line(groove) -> bool:
+    """Whether one of the three strongest lines of ``groove`` (GrooveMarks or None) has the marks a
+    contact line needs (:func:`_contact.find_contact`)."""
+    return groove is not None and any(len(f) >= MIN_LINE_MARKS for f in groove.lines[:3])
