@@ -49,8 +49,21 @@ class Support:
 TRACK_KEEP = 0.8  # a tracked table plane must still hold this share of the pixels it held
 
 
+PLATFORM_MAX_TILT_DEG = 10.0  # a table top is level with the floor it stands on, within this
+
+
+def _rise(p: np.ndarray, q: np.ndarray) -> float:
+    """How far plane ``p`` lies above plane ``q`` (m), towards the camera, when the two are level
+    (normals, both towards the camera, within ``PLATFORM_MAX_TILT_DEG``); NaN when they are not.
+    The camera's height over a plane is its ``d``."""
+    if np.dot(p[:3], q[:3]) < np.cos(np.radians(PLATFORM_MAX_TILT_DEG)):
+        return np.nan
+    return float(q[3] - p[3])
+
+
 def _support_plane(points: np.ndarray, threshold: float, iterations: int, device: str | None,
-                   rival_fraction: float, max_planes: int, min_fraction: float = 0.05) -> np.ndarray | None:
+                   rival_fraction: float, max_planes: int, min_fraction: float = 0.05,
+                   max_object_height: float = np.inf) -> np.ndarray | None:
     """The table among the large planes in view: (a, b, c, d), normal towards the camera.
 
     Sequential RANSAC finds up to ``max_planes`` planes holding at least
@@ -59,7 +72,12 @@ def _support_plane(points: np.ndarray, threshold: float, iterations: int, device
     meets (ray ``t (0, 0, 1)``, at ``t = d / -c``) among those holding at least
     ``rival_fraction`` as many pixels as the largest: the camera is aimed at the workpiece
     on the table, so its axis reaches the table before the floor under it or any wall of
-    the room (plates lying on the table are nearer, but hold far fewer pixels). A plane
+    the room (plates lying on the table are nearer, but hold far fewer pixels). A smaller
+    plane level with a rival and raised over it by more than ``max_object_height`` counts as
+    a rival too: a table top over the floor, which a camera 1.2 m away at 30-45 deg elevation
+    sees as less than ``rival_fraction`` of the floor's pixels (nothing standing on the floor
+    is that tall a workpiece). A plane level with another and less than ``max_object_height``
+    above it (plates lying on the table) stands on it and is never the support. A plane
     the axis does not meet (``c >= 0``) is taken only when no plane is met.
     """
     remaining = np.ones(len(points), dtype=bool)
@@ -68,8 +86,8 @@ def _support_plane(points: np.ndarray, threshold: float, iterations: int, device
         left = int(remaining.sum())
         if left < min_fraction * len(points):
             break
-        if planes and left < rival_fraction * max(n for n, _ in planes):
-            break  # no plane among the rest can hold enough pixels to be a rival: the search ends
+        if planes and left < rival_fraction * max(n for n, _ in planes) and not np.isfinite(max_object_height):
+            break  # no plane among the rest can be a rival (a platform needs only min_fraction)
         fit = fit_plane(points[remaining], RansacParams(distance_threshold=threshold, max_iterations=iterations,
                                                         seed=k), device=device)
         if fit.n_inliers < min_fraction * len(points):
@@ -84,6 +102,11 @@ def _support_plane(points: np.ndarray, threshold: float, iterations: int, device
         return None
     most = max(n for n, _ in planes)
     rivals = [p for n, p in planes if n >= rival_fraction * most]
+    rivals += [p for n, p in planes if n < rival_fraction * most
+               and any(_rise(p, q) > max_object_height for q in rivals)]
+    # What lies level on another plane, less than an object's height above it (plates on the
+    # table, a box's top), stands on it: it is no support, however many pixels it holds.
+    rivals = [p for p in rivals if not any(0.0 < _rise(p, q) <= max_object_height for _, q in planes)] or rivals
 
     def along_axis(p: np.ndarray) -> float:
         return float(p[3] / -p[2]) if p[2] < -1e-6 else np.inf
@@ -136,7 +159,7 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
             plane, refits, held, found_by = refit, 1, tracked.inliers, "tracked"
     if plane is None:
         plane = _support_plane(coarse, thr0, params.table.max_iterations, device, params.table.rival_fraction,
-                               params.table.max_planes)
+                               params.table.max_planes, max_object_height=params.table.max_object_height)
     if plane is None:
         return None
     for _ in range(refits):

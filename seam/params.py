@@ -45,11 +45,14 @@ class TableStage:
     min_height: float = 0.002
     """Floor (m) of the grow threshold, whatever the noise estimate says."""
     max_object_height: float = 0.6
-    """Taller things (walls, people) are not on the table (m)."""
+    """Taller things (walls, people) are not on the table (m). A plane level with a larger one
+    and raised over it by more than this is a platform (a table top over the floor), one less
+    than this above it lies on it (a plate) and is no support."""
     rival_fraction: float = 0.4
     """The table is the first plane the camera's optical axis meets among those holding at least
     this fraction of the largest plane's pixels (a floor seen past the table and the walls behind
-    it are farther along the axis; plates lying on the table are nearer but hold far fewer)."""
+    it are farther along the axis; plates lying on the table are nearer but hold far fewer), and
+    the platforms raised over those (``max_object_height``)."""
     max_planes: int = 6
     """Planes the sequential RANSAC may take out of the view before it picks the table among
     them: a room's floor and two walls can each be larger in the image than the table (a camera

@@ -28,18 +28,26 @@ def _camera(distance=1.0, elevation_deg=30.0, azimuth_deg=-70.0):
 
 def _corner_scene(seed=0):
     rot, eye = _camera()
+
+    def surfaces(eye, dirs):
+        # The table top is a thin slab so that its rim is seen edge-on like a real one.
+        return {
+            "table": hit_box(eye, dirs, (-TABLE_HALF[0], -TABLE_HALF[1], -0.03), (TABLE_HALF[0], TABLE_HALF[1], 0.0)),
+            "box": hit_box(eye, dirs, *BOX),
+            "floor": hit_plane(eye, dirs, np.array([0.0, 0.0, 1.0]), FLOOR_Z),
+            "back_wall": hit_plane(eye, dirs, np.array([0.0, -1.0, 0.0]), -BACK_WALL_Y),
+            "side_wall": hit_plane(eye, dirs, np.array([1.0, 0.0, 0.0]), SIDE_WALL_X),
+        }
+    return _cast(surfaces, rot, eye, seed)
+
+
+def _cast(surfaces_of, rot, eye, seed):
+    """The organized frame (ToF-like noise) of the nearest of ``surfaces_of(eye, dirs)``'s
+    surfaces along each pixel's ray, and each pixel's surface name."""
     v, u = np.mgrid[0:H, 0:W].astype(np.float64)
     rays_cam = np.stack([(u - W / 2) / F, (v - H / 2) / F, np.ones_like(u)], axis=-1).reshape(-1, 3)
     dirs = rays_cam @ rot.T
-    # The table top is a thin slab so that its rim is seen edge-on like a real one.
-    table = hit_box(eye, dirs, (-TABLE_HALF[0], -TABLE_HALF[1], -0.03), (TABLE_HALF[0], TABLE_HALF[1], 0.0))
-    surfaces = {
-        "table": table,
-        "box": hit_box(eye, dirs, *BOX),
-        "floor": hit_plane(eye, dirs, np.array([0.0, 0.0, 1.0]), FLOOR_Z),
-        "back_wall": hit_plane(eye, dirs, np.array([0.0, -1.0, 0.0]), -BACK_WALL_Y),
-        "side_wall": hit_plane(eye, dirs, np.array([1.0, 0.0, 0.0]), SIDE_WALL_X),
-    }
+    surfaces = surfaces_of(eye, dirs)
     names = list(surfaces)
     ts = np.stack([surfaces[n] for n in names], axis=1)
     first = np.argmin(ts, axis=1)
@@ -86,3 +94,50 @@ def test_a_cylinder_in_a_room_corner_gets_its_seam():
     k = scene.frame.intrinsics
     s = score_seam(result.seam_points, result.path, scene.truth, 0.5 * (k.fx + k.fy))
     assert s.recall >= 0.8 and s.path_rms_mm <= 3.0, s
+
+
+def _platform_scene(seed=0, plate_half=None):
+    """A small table seen from 1 m at 40 deg elevation, the floor 0.75 m below it filling the
+    rest of the view; on the table a box, or (``plate_half``) a 25 mm plate with the box on it."""
+    rot, eye = look_at_origin(1.0, 40.0, -60.0)
+    table_half = (0.35, 0.25)
+
+    def surfaces(eye, dirs):
+        out = {"table": hit_box(eye, dirs, (-table_half[0], -table_half[1], -0.03), (*table_half, 0.0)),
+               "floor": hit_plane(eye, dirs, np.array([0.0, 0.0, 1.0]), FLOOR_Z)}
+        lift = 0.0
+        if plate_half is not None:
+            lift = 0.025
+            out["plate"] = hit_box(eye, dirs, (-plate_half[0], -plate_half[1], 0.0), (*plate_half, lift))
+        (x0, y0, z0), (x1, y1, z1) = BOX
+        out["box"] = hit_box(eye, dirs, (x0, y0, z0 + lift), (x1, y1, z1 + lift))
+        return out
+    return _cast(surfaces, rot, eye, seed)
+
+
+def test_a_table_that_the_floor_outsizes_more_than_twice_is_still_the_table():
+    frame, label = _platform_scene()
+    table, floor = int((label == "table").sum()), int((label == "floor").sum())
+    # What makes the case: the table holds less than rival_fraction (0.4) of the floor's pixels.
+    assert table < 0.4 * floor, (table, floor)
+    result = SeamExtractor(device="cpu")(frame)
+    objects = result.debug["object_mask"]
+    box = label == "box"
+    # The floor as the support would make the table's legs and edge "objects", and the box on
+    # the table 0.75 m tall: nothing.
+    assert result.debug["table"] == "ransac"
+    assert (objects & box).sum() >= 0.8 * box.sum(), (result.reason, (objects & box).sum(), box.sum())
+    assert (objects & ~box).sum() <= 0.05 * box.sum(), (objects & ~box).sum()
+
+
+def test_a_plate_lying_on_the_table_is_an_object_however_large():
+    frame, label = _platform_scene(plate_half=(0.22, 0.16))
+    plate, table = int((label == "plate").sum()), int((label == "table").sum())
+    # The plate holds more pixels than the table around it, and its plane is nearer along the
+    # optical axis: taken for the support, it would hide itself and leave the box alone.
+    assert plate > 0.4 * table, (plate, table)
+    result = SeamExtractor(device="cpu")(frame)
+    objects = result.debug["object_mask"]
+    plate_px = label == "plate"
+    assert (objects & plate_px).sum() >= 0.8 * plate_px.sum(), (result.reason, (objects & plate_px).sum(),
+                                                                plate_px.sum())
