@@ -16,7 +16,11 @@ voxel clustering, which at 8 mm merges the halves where a curved cut brings them
 within a few millimetres). The workpiece is the pair of components with the
 longest stretch within ``max_gap`` of each other (clutter stands alone); every
 other object pixel then joins the nearer of the two, so the rims removed as
-barrier come back to their half. With no such pair the caller looks for a contact
+barrier come back to their half. Where no pair is found, the components are
+looked for once more with the mask shrunk by a pixel: a bridge a pixel or two
+wide across an open gap (a stereo filter's) no longer joins the
+halves, while a split through the object itself (its pixels between the two
+pieces) is refused. With no such pair the caller looks for a contact
 line inside one object (``_contact``).
 """
 
@@ -26,10 +30,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from weldseam.cloud.pixels import dilate
+from weldseam.cloud.pixels import dilate, erode
 from weldseam.kernels import (LabelProximity, OrganizedComponentParams, concave_creases, nearest_neighbor,
                               organized_components)
 from weldseam.kernels.depth_discontinuities import DepthDiscontinuityParams, depth_discontinuities
+
+
+BRIDGE_MAX_SHARE = 1.0 / 3.0  # of the pixels between two halves split at a bridge, the object's
 
 
 @dataclass
@@ -86,6 +93,15 @@ def _best_pair(flat: np.ndarray, members: list[np.ndarray], reach: float, min_fr
     return best
 
 
+def _between(a: np.ndarray, b: np.ndarray, shape: tuple[int, int], reach: int) -> np.ndarray:
+    """Pixels (H, W) within ``reach`` of both cores ``a`` and ``b`` (flat indices), neither's own."""
+    ma = np.zeros(shape[0] * shape[1], dtype=bool)
+    mb = np.zeros_like(ma)
+    ma[a], mb[b] = True, True
+    ma, mb = ma.reshape(shape), mb.reshape(shape)
+    return dilate(ma, reach) & dilate(mb, reach) & ~ma & ~mb
+
+
 def _groups(labels: np.ndarray, k: int) -> list[np.ndarray]:
     """Flat pixel indices of labels 0 .. k-1, each ascending (one sort, not k passes)."""
     idx = np.flatnonzero((labels >= 0) & (labels < k))
@@ -97,7 +113,9 @@ def _groups(labels: np.ndarray, k: int) -> list[np.ndarray]:
 
 def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarray, normals: np.ndarray,
                    hc_edges: np.ndarray, focal: float, params, device: str | None,
-                   proximity: LabelProximity) -> Workpiece:
+                   proximity: LabelProximity, bridges: bool = True) -> Workpiece:
+    """The workpiece's two halves in ``object_mask`` (H, W); ``bridges`` False where the pixels
+    are no sensor's own (a merged scan's virtual view: no matcher or filter blended its gaps)."""
     n_obj = int(object_mask.sum())
     if n_obj < params.cluster.min_cluster_size:
         return Workpiece([], "nothing stands on the table")
@@ -128,6 +146,20 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
     pair = _best_pair(flat, cores, reach, min_fraction, params.cluster.facing_stride, proximity)
     if pair is not None and pair[0] >= min_strength:
         found = (cores[pair[1]], cores[pair[2]])
+    # A bridge a pixel or two wide joins the halves where a stereo matcher's median filter
+    # closed the gap for a few rows (where it narrows): on a sensor's grid the cores are looked for again
+    # with the mask shrunk by a pixel. The split must run along an open gap, not through the
+    # object: of the pixels between the two cores, at most BRIDGE_MAX_SHARE may be the object's
+    # own (a neck of one part, cut by the erosion, is all object). The bridge's pixels come back
+    # below, each to the nearer half.
+    if found is None and bridges:
+        open_mask = object_mask & ~barrier
+        cores = components(erode(open_mask, 1), params.cluster.min_cluster_size)
+        pair = _best_pair(flat, cores, reach, min_fraction, params.cluster.facing_stride, proximity)
+        if pair is not None and pair[0] >= min_strength:
+            between = _between(cores[pair[1]], cores[pair[2]], object_mask.shape, 3)
+            if between.any() and open_mask[between].mean() <= BRIDGE_MAX_SHARE:
+                found = (cores[pair[1]], cores[pair[2]])
     if found is None:
         return Workpiece([], "no two parts face each other", barrier=barrier,
                          objects=objects, jumps=jumps, concave=concave)

@@ -174,16 +174,17 @@ class SeamExtractor:
         dbg["edges"] = roi.paste(hc)
 
         # Branch 1: the two halves.
-        work = find_workpiece(points, valid, obj, normals, hc, focal, p, self.device, self._proximity)
+        # A sensor's own pixel grid: where its matcher and filters blended rims into the gap (a
+        # merged or unorganized cloud re-gridded by a virtual camera has no such blending).
+        sensor_grid = not (frame.meta.get("virtual") or frame.meta.get("regridded"))
+        work = find_workpiece(points, valid, obj, normals, hc, focal, p, self.device, self._proximity,
+                              bridges=sensor_grid)
         timer.lap("parts")
         dbg["parts"] = [roi.to_frame(pt.pixels) for pt in work.parts]
         dbg["barrier"] = roi.paste(work.barrier) if work.barrier is not None else None
         # The contact-line route: one object holding both halves (a scan's side views skip it).
         contact_ok = bool(work.objects) and frame.meta.get("contact", True)
         camera = (intr.fx, intr.fy, intr.cx - roi.x0, intr.cy - roi.y0) if intr else None
-        # A sensor's own pixel grid: where its matcher and filters blended rims into the gap (a
-        # merged or unorganized cloud re-gridded by a virtual camera has no such blending).
-        sensor_grid = not (frame.meta.get("virtual") or frame.meta.get("regridded"))
         if len(work.parts) < 2:
             if not contact_ok:
                 return fail(work.reason or "one part only")
