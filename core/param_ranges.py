@@ -69,6 +69,7 @@ SEAM_RANGES: dict[str, tuple[float, float, bool]] = {
     "path.torch_ring": (0.001, 0.1, False),
     "path.max_surface_angle": (5.0, 90.0, False),
     "confidence.min_confidence": (0.0, 1.0, False),
+    "confidence.min_bridged": (0.0, 1.0, False),
     "confidence.path_tolerance": (0.0002, 0.05, False),
     "confidence.min_share": (0.01, 0.5, False),
     "confidence.min_contrast": (0.01, 0.5, False),

@@ -36,7 +36,13 @@ from weldseam.kernels import (LabelProximity, OrganizedComponentParams, concave_
 from weldseam.kernels.depth_discontinuities import DepthDiscontinuityParams, depth_discontinuities
 
 
-BRIDGE_MAX_SHARE = 1.0 / 3.0  # of the pixels between two halves split at a bridge, the object's
+# A split found only once the mask is shrunk (a bridge across the gap) must divide the object
+# into two halves of a size, BRIDGE_MIN_BALANCE of each other (not a sliver of one), that face
+# each other across an open gap: of the lines from one core's border to the other core, within
+# BRIDGE_REACH_PX, at least BRIDGE_MIN_OPEN cross a pixel that is not the object's or is a barrier.
+BRIDGE_MIN_BALANCE = 0.25
+BRIDGE_REACH_PX = 6
+BRIDGE_MIN_OPEN = 2.0 / 3.0
 
 
 @dataclass
@@ -56,6 +62,8 @@ class Workpiece:
     objects: list | None = None
     jumps: np.ndarray | None = None
     concave: np.ndarray | None = None
+    bridged: bool = False
+    """The halves were told apart only with the mask shrunk by a pixel (a bridge across the gap)."""
 
 
 def depth_jumps(points: np.ndarray, valid: np.ndarray, mask: np.ndarray, focal: float,
@@ -93,13 +101,30 @@ def _best_pair(flat: np.ndarray, members: list[np.ndarray], reach: float, min_fr
     return best
 
 
-def _between(a: np.ndarray, b: np.ndarray, shape: tuple[int, int], reach: int) -> np.ndarray:
-    """Pixels (H, W) within ``reach`` of both cores ``a`` and ``b`` (flat indices), neither's own."""
-    ma = np.zeros(shape[0] * shape[1], dtype=bool)
-    mb = np.zeros_like(ma)
-    ma[a], mb[b] = True, True
-    ma, mb = ma.reshape(shape), mb.reshape(shape)
-    return dilate(ma, reach) & dilate(mb, reach) & ~ma & ~mb
+def _open_share(a: np.ndarray, b: np.ndarray, open_px: np.ndarray, reach: int, device: str | None) -> float:
+    """Of core ``a``'s border pixels with a pixel of core ``b`` within ``reach`` pixels (flat
+    indices into ``open_px`` (H, W)), the share whose straight line to the nearest one crosses
+    an ``open_px`` pixel (no object, or a barrier). NaN when none faces ``b``."""
+    h, w = open_px.shape
+    in_a = np.zeros(h * w, dtype=bool)
+    in_a[a] = True
+    in_a = in_a.reshape(h, w)
+    border = np.flatnonzero((in_a & ~erode(in_a, 1)).reshape(-1))
+    ya, xa = np.divmod(border, w)
+    yb, xb = np.divmod(b, w)
+    q = np.stack([xa, ya, np.zeros_like(xa)], axis=1).astype(np.float32)
+    t = np.stack([xb, yb, np.zeros_like(xb)], axis=1).astype(np.float32)
+    _, k = nearest_neighbor(q, t, float(reach), device=device)
+    facing = k >= 0
+    if not facing.any():
+        return float("nan")
+    ya, xa, k = ya[facing], xa[facing], k[facing]
+    crossed = np.zeros(len(k), dtype=bool)
+    for f in np.linspace(0.0, 1.0, 2 * reach + 1)[1:-1]:
+        y = np.rint(ya + f * (yb[k] - ya)).astype(int)
+        x = np.rint(xa + f * (xb[k] - xa)).astype(int)
+        crossed |= open_px[y, x]
+    return float(crossed.mean())
 
 
 def _groups(labels: np.ndarray, k: int) -> list[np.ndarray]:
@@ -139,7 +164,7 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
     if not objects:
         return Workpiece([], "no object large enough on the table", barrier=barrier)
     z = float(np.median(flat[objects[0], 2]))
-    found = None
+    found, bridged = None, False
     # Two parts facing each other across a gap, split where the surface breaks.
     cores = components(object_mask & ~barrier, params.cluster.min_cluster_size)
     reach = max_gap + 2.0 * z / focal
@@ -157,9 +182,10 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
         cores = components(erode(open_mask, 1), params.cluster.min_cluster_size)
         pair = _best_pair(flat, cores, reach, min_fraction, params.cluster.facing_stride, proximity)
         if pair is not None and pair[0] >= min_strength:
-            between = _between(cores[pair[1]], cores[pair[2]], object_mask.shape, 3)
-            if between.any() and open_mask[between].mean() <= BRIDGE_MAX_SHARE:
-                found = (cores[pair[1]], cores[pair[2]])
+            ca, cb = cores[pair[1]], cores[pair[2]]
+            balanced = min(len(ca), len(cb)) >= BRIDGE_MIN_BALANCE * max(len(ca), len(cb))
+            if balanced and _open_share(ca, cb, ~open_mask, BRIDGE_REACH_PX, device) >= BRIDGE_MIN_OPEN:
+                found, bridged = (ca, cb), True
     if found is None:
         return Workpiece([], "no two parts face each other", barrier=barrier,
                          objects=objects, jumps=jumps, concave=concave)
@@ -179,4 +205,4 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
     # The objects and marks travel along: when the two parts turn out not to be a joint, the
     # caller looks for a contact line on the workpiece object instead.
     return Workpiece([Part(pa, flat[pa]), Part(pb, flat[pb])], barrier=barrier, objects=objects, jumps=jumps,
-                     concave=concave)
+                     concave=concave, bridged=bridged)

@@ -227,6 +227,10 @@ class ConfidenceStage:
     both rims with the gap open between them, gap consistency, residuals, rim density) is below
     this is reported as ``no_seam`` with the reason: a robot must not weld where the pipeline
     is unsure, and a missed seam costs a retake, a wrong one a workpiece. 0 reports every seam."""
+    min_bridged: float = 0.5
+    """The confidence bar of a two-part seam whose halves were told apart only once the object
+    mask was shrunk by a pixel (a bridge across the gap, ``seam/_parts.py``): that split is itself
+    an inference, so the seam needs more evidence than ``min_confidence``. Never below it."""
     path_tolerance: float = 0.005
     """The largest path error (m) the weld tolerates: a two-part seam whose expected path error
     (the frame's depth noise at the seam's range and the pixel footprint, over the fraction of

@@ -341,6 +341,12 @@ class SeamExtractor:
         timer.lap("interface")
         centres, gaps = seam_centres(ca, cb, pairs, self.device,
                                      max_ray_cos=float(np.cos(np.radians(p.interface.one_rim_angle))))
+        # One joint has one gap: centres paired across several times the median gap (the halves'
+        # outlines diverging towards a silhouette, where the weld path would hook off the joint)
+        # are another pair of edges.
+        one_gap = gaps <= GAP_SPREAD * max(float(np.median(gaps)) if len(gaps) else 0.0, footprint)
+        if np.count_nonzero(one_gap) >= 3:
+            centres, gaps = centres[one_gap], gaps[one_gap]
         dbg["centres"] = centres
         dbg["pair_centres"] = pairs.centres
         if len(centres) < 3:
@@ -375,22 +381,26 @@ class SeamExtractor:
         confidence = evidence.confidence()
         dbg["evidence"] = evidence.to_dict()
         timer.lap("confidence")
-        if confidence < p.confidence.min_confidence:
+        bar = max(p.confidence.min_confidence, p.confidence.min_bridged) if work.bridged else p.confidence.min_confidence
+        if confidence < bar:
             # Seen clearly but not placeable within the tolerance: the joint is this gap.
-            seen = evidence.confidence(placed=False) >= p.confidence.min_confidence
+            seen = evidence.confidence(placed=False) >= bar
             return self._unsure(confidence, evidence.scores(), timer, meta,
                                 dbg | {"path": path, "pieces": pieces, "gap_seen": seen, "gap": gap,
-                                       "footprint": footprint})
+                                       "footprint": footprint}, bar=bar)
         return SeamResult("ok", seam_points=seam_points, seam_side=side, path=path, torch_dir=torch,
                           length_m=length, gap_m=gap, joint=work.joint, confidence=confidence,
                           timings_ms=timer.total(), debug=dbg | {"pieces": pieces}, **meta)
 
-    def _unsure(self, confidence: float, scores: dict[str, float], timer, meta, dbg) -> SeamResult:
-        """``no_seam`` for a seam below ``confidence.min_confidence``, naming the weakest evidence."""
+    def _unsure(self, confidence: float, scores: dict[str, float], timer, meta, dbg,
+                bar: float | None = None) -> SeamResult:
+        """``no_seam`` for a seam below ``bar`` (default ``confidence.min_confidence``), naming the
+        weakest evidence."""
+        bar = self.params.confidence.min_confidence if bar is None else bar
         weakest = sorted(scores.items(), key=lambda kv: kv[1])[:2]
         why = ", ".join(f"{k} {v:.2f}" for k, v in weakest)
         return SeamResult("no_seam", f"unsure of the seam: confidence {confidence:.2f} is below "
-                          f"{self.params.confidence.min_confidence:.2f} (weakest evidence: {why})",
+                          f"{bar:.2f} (weakest evidence: {why})",
                           confidence=confidence, timings_ms=timer.total(), debug=dbg, **meta)
 
     # -- one object holding both halves ------------------------------------------------------
@@ -459,6 +469,9 @@ class SeamExtractor:
         return SeamResult("ok", seam_points=seam_points, seam_side=np.zeros(len(seam_points), np.int8),
                           path=path, torch_dir=torch, length_m=length, gap_m=0.0, joint=joint or line.kind,
                           confidence=confidence, timings_ms=timer.total(), debug=dbg, **meta)
+
+
+GAP_SPREAD = 3.0  # a centre's gap may be this many times the seam's median gap (or footprint)
 
 
 def _holds_a_line(groove) -> bool:
