@@ -19,8 +19,9 @@ other object pixel then joins the nearer of the two, so the rims removed as
 barrier come back to their half. Where no pair is found, the components are
 looked for once more with the mask shrunk by a pixel: a bridge a pixel or two
 wide across an open gap (a stereo filter's) no longer joins the
-halves, while a split through the object itself (its pixels between the two
-pieces) is refused. With no such pair the caller looks for a contact
+halves, while a split through the object itself (its pixels all the way
+between the two pieces) or a sliver split off one half is refused, and such a
+seam must pass ``confidence.min_bridged``. With no such pair the caller looks for a contact
 line inside one object (``_contact``).
 """
 
@@ -172,11 +173,10 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
     if pair is not None and pair[0] >= min_strength:
         found = (cores[pair[1]], cores[pair[2]])
     # A bridge a pixel or two wide joins the halves where a stereo matcher's median filter
-    # closed the gap for a few rows (where it narrows): on a sensor's grid the cores are looked for again
-    # with the mask shrunk by a pixel. The split must run along an open gap, not through the
-    # object: of the pixels between the two cores, at most BRIDGE_MAX_SHARE may be the object's
-    # own (a neck of one part, cut by the erosion, is all object). The bridge's pixels come back
-    # below, each to the nearer half.
+    # closed the gap for a few rows (where it narrows): on a sensor's grid the cores are looked
+    # for again with the mask shrunk by a pixel. The split must run along an open gap, not
+    # through the object (a neck of one part, cut by the erosion, has object pixels all the way
+    # across): see BRIDGE_MIN_OPEN. The bridge's pixels come back below, each to the nearer half.
     if found is None and bridges:
         open_mask = object_mask & ~barrier
         cores = components(erode(open_mask, 1), params.cluster.min_cluster_size)
