@@ -12,8 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from weldseam.seam import SeamExtractor, score_seam
-from weldseam.sim import render_scene
+from helpers import extract_scene
 
 
 def _distance_to_truth(path: np.ndarray, truth) -> np.ndarray:
@@ -22,11 +21,8 @@ def _distance_to_truth(path: np.ndarray, truth) -> np.ndarray:
 
 
 def test_the_weld_path_stays_on_a_tight_wavy_joint():
-    scene = render_scene("tight_curved", seed=730009, camera="kinect_v2", profile="wide")
-    result = SeamExtractor(device="cpu")(scene.frame)
+    scene, result, s = extract_scene("tight_curved", 730009, "kinect_v2")
     assert result.ok, result.reason
     off = _distance_to_truth(np.asarray(result.path), scene.truth)
     assert off.max() <= 0.010, off.max()   # (17 mm before; the last 10-20 mm of one end stay 5-9 mm off)
-    k = scene.frame.intrinsics
-    s = score_seam(result.seam_points, result.path, scene.truth, 0.5 * (k.fx + k.fy))
     assert s.path_rms_mm <= 3.0, s

@@ -8,14 +8,10 @@ was "no two parts face each other".
 
 from __future__ import annotations
 
-from weldseam.seam import SeamExtractor, score_seam
-from weldseam.sim import render_scene
+from helpers import extract_scene
 
 
 def test_plates_whose_gap_a_stereo_filter_bridged_get_their_seam():
-    scene = render_scene("plates_straight", seed=740019, camera="oak_d", profile="wide")
-    result = SeamExtractor(device="cpu")(scene.frame)
+    _, result, s = extract_scene("plates_straight", 740019, "oak_d")
     assert result.ok, result.reason
-    k = scene.frame.intrinsics
-    s = score_seam(result.seam_points, result.path, scene.truth, 0.5 * (k.fx + k.fy))
     assert s.recall >= 0.8 and s.path_rms_mm <= 3.0, s

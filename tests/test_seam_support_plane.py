@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from helpers import extract_scene
 from raycast import hit_box, hit_plane, look_at_origin
 
 from weldseam.cloud import CameraIntrinsics, Frame
@@ -83,16 +84,10 @@ def test_the_object_on_the_table_is_found_whatever_outsizes_the_table(seed):
 
 
 def test_a_cylinder_in_a_room_corner_gets_its_seam():
-    from weldseam.seam import score_seam
-    from weldseam.sim import render_scene
-
     # Simulated at 30 deg elevation, 1.07 m away: the floor and two walls of the room corner
     # each held more pixels than the table, and the seam was "no two parts face each other".
-    scene = render_scene("paper_straight", seed=740004, camera="kinect_v2", profile="wide")
-    result = SeamExtractor(device="cpu")(scene.frame)
+    _, result, s = extract_scene("paper_straight", 740004, "kinect_v2")
     assert result.ok, result.reason
-    k = scene.frame.intrinsics
-    s = score_seam(result.seam_points, result.path, scene.truth, 0.5 * (k.fx + k.fy))
     assert s.recall >= 0.8 and s.path_rms_mm <= 3.0, s
 
 
