@@ -20,8 +20,9 @@ barrier come back to their half. Where no pair is found, the components are
 looked for once more with the mask shrunk by a pixel: a bridge a pixel or two
 wide across an open gap (a stereo filter's) no longer joins the
 halves, while a split through the object itself (its pixels all the way
-between the two pieces) or a sliver split off one half is refused, and such a
-seam must pass ``confidence.min_bridged``. With no such pair the caller looks for a contact
+between the two pieces), a sliver split off one half or two flat plates one over
+the other (a lap: the strip the upper plate hides is no gap) is refused, and
+such a seam must pass ``confidence.min_bridged``. With no such pair the caller looks for a contact
 line inside one object (``_contact``).
 """
 
@@ -35,6 +36,7 @@ from weldseam.cloud.pixels import dilate, erode
 from weldseam.kernels import (LabelProximity, OrganizedComponentParams, concave_creases, nearest_neighbor,
                               organized_components)
 from weldseam.kernels.depth_discontinuities import DepthDiscontinuityParams, depth_discontinuities
+from weldseam.seam._groove import MAD_TO_SIGMA, _robust_plane
 
 
 # A split found only once the mask is shrunk (a bridge across the gap) must divide the object
@@ -44,6 +46,7 @@ from weldseam.kernels.depth_discontinuities import DepthDiscontinuityParams, dep
 BRIDGE_MIN_BALANCE = 0.25
 BRIDGE_REACH_PX = 6
 BRIDGE_MIN_OPEN = 2.0 / 3.0
+STACKED_MAX_TILT_DEG = 10.0
 
 
 @dataclass
@@ -128,6 +131,23 @@ def _open_share(a: np.ndarray, b: np.ndarray, open_px: np.ndarray, reach: int, d
     return float(crossed.mean())
 
 
+def _stacked(a: np.ndarray, b: np.ndarray, min_step: float) -> bool:
+    """Whether points ``a`` and ``b`` (n, 3) are two flat plates one over the other (a lap): their
+    planes parallel within ``STACKED_MAX_TILT_DEG`` and at least ``min_step`` apart, each part
+    within half that offset of its own plane (robust sigma). The strip the upper plate hides of
+    the lower one is then no gap: the weld lies at the step's foot, not down that strip's middle."""
+    if len(a) < 10 or len(b) < 10:
+        return False
+    ca, na = _robust_plane(a)
+    cb, nb = _robust_plane(b)
+    if abs(float(na @ nb)) < np.cos(np.radians(STACKED_MAX_TILT_DEG)):
+        return False
+    offset = abs(float(np.median((b - ca) @ na)))
+    spread = max(MAD_TO_SIGMA * float(np.median(np.abs((a - ca) @ na))),
+                 MAD_TO_SIGMA * float(np.median(np.abs((b - cb) @ nb))))
+    return offset >= min_step and spread <= 0.5 * offset
+
+
 def _groups(labels: np.ndarray, k: int) -> list[np.ndarray]:
     """Flat pixel indices of labels 0 .. k-1, each ascending (one sort, not k passes)."""
     idx = np.flatnonzero((labels >= 0) & (labels < k))
@@ -184,7 +204,8 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
         if pair is not None and pair[0] >= min_strength:
             ca, cb = cores[pair[1]], cores[pair[2]]
             balanced = min(len(ca), len(cb)) >= BRIDGE_MIN_BALANCE * max(len(ca), len(cb))
-            if balanced and _open_share(ca, cb, ~open_mask, BRIDGE_REACH_PX, device) >= BRIDGE_MIN_OPEN:
+            if (balanced and _open_share(ca, cb, ~open_mask, BRIDGE_REACH_PX, device) >= BRIDGE_MIN_OPEN
+                    and not _stacked(flat[ca[::4]], flat[cb[::4]], params.groove.min_step)):
                 found, bridged = (ca, cb), True
     if found is None:
         return Workpiece([], "no two parts face each other", barrier=barrier,
