@@ -61,6 +61,42 @@ def _rise(p: np.ndarray, q: np.ndarray) -> float:
     return float(q[3] - p[3])
 
 
+def _fit(points: np.ndarray, among: np.ndarray, threshold: float, iterations: int, seed: int,
+         device: str | None) -> tuple[int, np.ndarray, np.ndarray] | None:
+    """RANSAC on ``points[among]``: (inlier count, plane (a, b, c, d) with the camera on its
+    positive side, the inliers' indices into ``points``); None when ``among`` holds too few."""
+    idx = np.flatnonzero(among)
+    if len(idx) < 3:
+        return None
+    fit = fit_plane(points[idx], RansacParams(distance_threshold=threshold, max_iterations=iterations, seed=seed),
+                    device=device)
+    plane = np.asarray(fit.model, dtype=np.float64)
+    if plane[3] < 0:  # the camera (origin) is on the positive side
+        plane = -plane
+    return fit.n_inliers, plane, idx[fit.inliers]
+
+
+def _platform_band(points: np.ndarray, among: np.ndarray, base: np.ndarray, min_rise: float, width: float,
+                   min_count: float) -> np.ndarray | None:
+    """Of ``points[among]``, those within 1.5 ``width`` of the most populated height over plane
+    ``base`` above ``min_rise`` (histogram bins ``width`` wide); None when the peak bin and its two
+    neighbours hold fewer than ``min_count`` points, or ``min_rise`` is infinite."""
+    if not np.isfinite(min_rise):
+        return None
+    h = points[:, 0] * base[0] + points[:, 1] * base[1] + points[:, 2] * base[2] + base[3]
+    high = among & (h > min_rise)
+    if np.count_nonzero(high) < min_count:
+        return None
+    bins = np.floor(h[high] / width).astype(np.int64)
+    lo = int(bins.min())
+    counts = np.bincount(bins - lo)
+    peak = int(np.argmax(counts))
+    if counts[max(peak - 1, 0):peak + 2].sum() < min_count:
+        return None
+    centre = (peak + lo + 0.5) * width
+    return high & (np.abs(h - centre) <= 1.5 * width)
+
+
 def _support_plane(points: np.ndarray, threshold: float, iterations: int, device: str | None,
                    rival_fraction: float, max_planes: int, min_fraction: float = 0.05,
                    max_object_height: float = np.inf) -> np.ndarray | None:
@@ -86,20 +122,24 @@ def _support_plane(points: np.ndarray, threshold: float, iterations: int, device
         left = int(remaining.sum())
         if left < min_fraction * len(points):
             break
-        if planes and left < rival_fraction * max(n for n, _ in planes) and not np.isfinite(max_object_height):
-            break  # no plane among the rest can be a rival (a platform needs only min_fraction)
-        fit = fit_plane(points[remaining], RansacParams(distance_threshold=threshold, max_iterations=iterations,
-                                                        seed=k), device=device)
-        if fit.n_inliers < min_fraction * len(points):
+        if planes and left < rival_fraction * max(n for n, _ in planes):
+            break  # no plane among the rest can hold enough pixels to be a rival: the search ends
+        fit = _fit(points, remaining, threshold, iterations, k, device)
+        if fit is None or fit[0] < min_fraction * len(points):
             break
-        plane = np.asarray(fit.model, dtype=np.float64)
-        if plane[3] < 0:  # the camera (origin) is on the positive side
-            plane = -plane
-        planes.append((fit.n_inliers, plane))
-        idx = np.flatnonzero(remaining)
-        remaining[idx[fit.inliers]] = False
+        planes.append(fit[:2])
+        remaining[fit[2]] = False
     if not planes:
         return None
+    # A platform over the largest plane (a table over the floor) may hold too few pixels to be
+    # searched for above; it is level with that plane, so its points pile up at one height over it:
+    # one RANSAC on the pixels of that height band, and only where the band holds enough of them.
+    largest = max(planes, key=lambda t: t[0])[1]
+    band = _platform_band(points, remaining, largest, max_object_height, threshold, min_fraction * len(points))
+    if band is not None:
+        fit = _fit(points, band, threshold, iterations, max_planes, device)
+        if fit is not None and fit[0] >= min_fraction * len(points) and _rise(fit[1], largest) > max_object_height:
+            planes.append(fit[:2])
     most = max(n for n, _ in planes)
     rivals = [p for n, p in planes if n >= rival_fraction * most]
     rivals += [p for n, p in planes if n < rival_fraction * most
