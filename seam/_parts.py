@@ -187,7 +187,8 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
     z = float(np.median(flat[objects[0], 2]))
     found, bridged = None, False
     # Two parts facing each other across a gap, split where the surface breaks.
-    cores = components(object_mask & ~barrier, params.cluster.min_cluster_size)
+    open_mask = object_mask & ~barrier
+    cores = components(open_mask, params.cluster.min_cluster_size)
     reach = max_gap + 2.0 * z / focal
     pair = _best_pair(flat, cores, reach, min_fraction, params.cluster.facing_stride, proximity)
     if pair is not None and pair[0] >= min_strength:
@@ -198,7 +199,6 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
     # through the object (a neck of one part, cut by the erosion, has object pixels all the way
     # across): see BRIDGE_MIN_OPEN. The bridge's pixels come back below, each to the nearer half.
     if found is None and bridges:
-        open_mask = object_mask & ~barrier
         cores = components(erode(open_mask, 1), params.cluster.min_cluster_size)
         pair = _best_pair(flat, cores, reach, min_fraction, params.cluster.facing_stride, proximity)
         if pair is not None and pair[0] >= min_strength:

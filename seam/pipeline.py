@@ -68,6 +68,7 @@ from weldseam.seam.params import SeamParams
 
 
 EDGE_STENCIL_REACH = 6  # px: Gaussian (2) + Sobel (1) + non-maximum suppression (1), and 2 to spare
+GAP_SPREAD = 3.0  # a centre's gap may be this many times the seam's median gap (or footprint)
 
 
 class _Timer:
@@ -469,9 +470,6 @@ class SeamExtractor:
         return SeamResult("ok", seam_points=seam_points, seam_side=np.zeros(len(seam_points), np.int8),
                           path=path, torch_dir=torch, length_m=length, gap_m=0.0, joint=joint or line.kind,
                           confidence=confidence, timings_ms=timer.total(), debug=dbg, **meta)
-
-
-GAP_SPREAD = 3.0  # a centre's gap may be this many times the seam's median gap (or footprint)
 
 
 def _holds_a_line(groove) -> bool:
