@@ -299,11 +299,15 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
       side are offset by the gap, not joined. The crease's marks spread over a band around it (multipath in the corner, depth noise),
       so this key scores their robust spread ``spread_px`` (1.4826 x median distance) on the
       ``residual_px`` ramp; the other keys keep the RMS;
-    - **step** (lap): parallel sides (``side_angle`` at most 10-20 degrees) a step apart
-      (``step_m``, side B's median distance to side A's plane, and no less 8-16 px out,
-      ``step_far_m``: a lap's step lies between two plates; ``groove.min_step`` to twice that
-      is the ramp, above ``groove.max_step`` in either band no lap), the line lying behind its flanks
-      (``groove_sigma``, ``_groove.groove_strength``) and ``residual_px``;
+    - **step** (lap): plates parallel 8-16 px out (the larger of ``side_angle_far``, between
+      the mean normals, and ``plane_angle_far``, between the fitted planes, at most 10-20
+      degrees: nearer the line the normals' window spans the step), a step apart (``lap_step_m``,
+      one side's median distance to the other's plane, and no less 8-16 px out, ``lap_step_far_m``:
+      a lap's step lies between two plates; ``groove.min_step`` to twice that is the ramp, above
+      ``groove.max_step`` in either band no lap), the same step in both bands (the smaller
+      over the larger: none at 0.6, full at 0.8), the line not in front of its flanks
+      (``groove_sigma`` 0 to ``groove.min_groove_sigma``: a foot lies behind a plane fitted
+      across the step by about half the step, which the step terms measure) and ``residual_px``;
     - **foot** (a web or plate standing on the workpiece plane, its face unseen: terms from
       ``_contact._foot_line``): the standing surface ``foot_height_m`` above the plane
       (``groove.min_step`` ramp), the plane's last pixels ``foot_offset_px`` across from its
@@ -330,20 +334,38 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     angle = float(terms.get("side_angle", np.nan))
     step = float(terms.get("step_m", np.nan))
     flat = _ramp(angle, *FLAT_RAMP)
-    behind = _ramp(float(terms.get("groove_sigma", np.nan)), g.min_groove_sigma, 2.0 * g.min_groove_sigma)
+    # A lap's plates are parallel 8-16 px out, by their normals and by the planes fitted to their
+    # points: 2-8 px out the normals' window still spans the step and bends over its edge (10-30
+    # deg between a lap's parallel plates). A far band not seen is no evidence of parallel plates.
+    flat_far = _ramp(float(np.fmax(terms.get("side_angle_far", np.nan), terms.get("plane_angle_far", np.nan))),
+                     *FLAT_RAMP)
+    groove_sigma = float(terms.get("groove_sigma", np.nan))
+    behind = _ramp(groove_sigma, g.min_groove_sigma, 2.0 * g.min_groove_sigma)
+    # A lap's foot lies behind a plane fitted across the step by about half the step, which the
+    # step terms measure already: here the line need only not stand in front of its flanks.
+    behind_step = _ramp(groove_sigma, 0.0, g.min_groove_sigma)
     # The far band (8-16 px) confirms flush sides where it is seen; unseen, the near band decides.
     # A near band not seen (NaN) is no evidence of flush sides.
     step_far = float(terms.get("step_far_m", np.nan))
     far = step if not np.isfinite(step_far) else max(step, step_far)
     # A lap's step lies between two plates, so it is as high 8-16 px from the line as 2-8 px
     # from it; a step in the near band only is a slope or an edge beside the line, not a lap.
-    lap_height = step if not np.isfinite(step_far) else min(step, step_far)
+    # (Measured from the plane that fits its own side best: ``_contact._two_surfaces``.)
+    near_lap = float(terms.get("lap_step_m", np.nan))
+    far_lap = float(terms.get("lap_step_far_m", np.nan))
+    lap_height = float(np.fmin(near_lap, far_lap))
     # And no higher than a lap's step in either band: a curved surface's offset from the plane
     # fitted beside the line grows with the square of the distance (a tight gap's cylinder: 20 mm
     # near, 53 mm far), two plates' only with their tilt.
-    lap_step = _ramp(lap_height, g.min_step, 2.0 * g.min_step) * float(far <= g.max_step)
+    lap_step = _ramp(lap_height, g.min_step, 2.0 * g.min_step) * float(np.fmax(near_lap, far_lap) <= g.max_step)
+    # Two plates are a step apart by one step both 2-8 and 8-16 px out (5.8-8.9 mm against 6.0-8.9
+    # on the simulated laps); a curved surface or a filled gap beside the line steps by two.
+    low, high = sorted((near_lap, far_lap)) if np.isfinite(near_lap) and np.isfinite(far_lap) else (np.nan, np.nan)
+    same_step = _ramp(low / high if high > 0 else np.nan, 0.6, 0.8)
     flush = _ramp(far, 0.35 * g.min_step, 0.15 * g.min_step)
     scores["behind"] = behind
+    scores |= {"flat": flat, "flat_far": flat_far, "lap_step": lap_step, "same_step": same_step,
+               "behind_step": behind_step}
     # The corner test needs the side planes (only measured with the groove marks and the camera):
     # where they were not fitted it is no evidence either way.
     corner = 1.0 if "corner_px" not in terms else _ramp(float(terms["corner_px"]), g.max_corner_px,
@@ -355,7 +377,7 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     spread = _ramp(float(terms.get("spread_px", terms.get("residual_px", np.nan))), *CONTACT_RAMPS["residual_px"])
     scores["spread_px"] = spread
     keys = {"fillet": scores["side_angle"] * behind * corner * spread,
-            "lap": flat * lap_step * behind * scores["residual_px"],
+            "lap": flat_far * lap_step * same_step * behind_step * scores["residual_px"],
             "butt": flat * flush * behind * scores["residual_px"]}
     evidence = ("marked", "marks_per_pixel", "balance")
     if "foot_offset_px" in terms:

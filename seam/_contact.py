@@ -18,6 +18,7 @@ Seam points are the object's points within a small margin of it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -52,9 +53,14 @@ def _balance(obj: np.ndarray, path: np.ndarray, normals: np.ndarray, device: str
 def _split_sides(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footprint: float,
                  device: str | None, band: tuple[float, float]) -> tuple | None:
     """``(points, normals, side)`` of the object's points ``band`` px from the line, ``side``
-    True where ``(p - P_k) . (t_k x n_p) > 0``; None when fewer than 20 are in the band."""
+    True where ``(p - P_k) . (t_k x n_p) > 0``; None when fewer than 20 are in the band.
+
+    Only points beside the line: those whose nearest path sample is one of its ends lie around
+    the end, where the sign of the side means nothing (past a lap's upper plate the lower plate
+    goes on, on both sides of the line's extension)."""
     d, k = nearest_neighbor(obj, path, band[1] * footprint, device=device)
-    ok = np.isfinite(d) & (d >= band[0] * footprint) & np.isfinite(normals).all(1)
+    ok = (np.isfinite(d) & (d >= band[0] * footprint) & np.isfinite(normals).all(1)
+          & (k > 0) & (k < len(path) - 1))
     if ok.sum() < 20:
         return None
     p, n, kk = obj[ok], normals[ok], k[ok]
@@ -62,28 +68,50 @@ def _split_sides(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footpri
     return p, n, ((p - path[kk]) * np.cross(t, n)).sum(1) > 0
 
 
+class Sides(NamedTuple):
+    """The surfaces either side of a line (:func:`_two_surfaces`); NaN where not seen."""
+
+    angle: float        # deg between the sides' mean normals
+    step: float         # m, side B's median distance to side A's robust plane
+    lap_step: float     # m, one side's median distance to the plane that fits the other best
+    plane_angle: float  # deg between the sides' robust planes
+
+
 def _two_surfaces(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footprint: float,
-                  device: str | None, band: tuple[float, float] = (2.0, 8.0)) -> tuple[float, float]:
-    """The surfaces either side of the line: angle (deg) between their mean normals, and the
-    step between them (m): side B's median distance to side A's least-squares plane.
+                  device: str | None, band: tuple[float, float] = (2.0, 8.0)) -> Sides:
+    """The surfaces either side of the line.
 
     Sides are the object's points ``band`` (2-8) px from the line (the crease itself left out), split by
     the sign of ``(p - P_k) . (t_k x n_p)``. A crease between two parts bends (fillet, T) or
-    steps (lap); a line drawn across one smooth surface does neither. NaN, NaN when either
-    side has too few points to tell."""
+    steps (lap); a line drawn across one smooth surface does neither. ``step`` is side B's
+    median distance to side A's robust plane; ``lap_step`` the median distance of either side's
+    points to the other side's plane, from the plane that fits its own side best: where a lap's
+    upper plate ends short of the lower one, a stretch of the line may have lower plate on both
+    sides, whose points tilt that side's plane; extrapolated across the band, the other side's
+    distance to it moves (6.4 mm plates read as 1 mm), a clean plane's does not. (Between flush
+    plates, which both fit alike, that choice is a toss between two noisy extrapolations: the
+    flush test keeps ``step``.) The planes' angle rests on positions, which no normal's window
+    smooths over the step. All NaN when either side has too few points to tell."""
+    nothing = Sides(float("nan"), float("nan"), float("nan"), float("nan"))
     split = _split_sides(obj, normals, path, footprint, device, band)
     # Too few points either side: nothing is known of the surfaces (NaN), which is no evidence
     # of flat, flush sides (a line along the object's own rim has a surface on one side only).
     if split is None:
-        return float("nan"), float("nan")
+        return nothing
     p, n, side = split
     if side.sum() < 10 or (~side).sum() < 10:
-        return float("nan"), float("nan")
+        return nothing
     na, nb = n[side].mean(0), n[~side].mean(0)
     cos = float(na @ nb / max(np.linalg.norm(na) * np.linalg.norm(nb), 1e-12))
-    c, nrm = _robust_plane(p[side])
-    step = float(np.abs(np.median((p[~side] - c) @ nrm)))
-    return float(np.degrees(np.arccos(np.clip(abs(cos), -1.0, 1.0)))), step
+    fits, normal = [], []
+    for own, other in ((p[side], p[~side]), (p[~side], p[side])):
+        c, nrm = _robust_plane(own)
+        normal.append(nrm)
+        spread = float(np.median(np.abs((own - c) @ nrm)))
+        fits.append((spread, float(np.abs(np.median((other - c) @ nrm)))))
+    plane_angle = float(np.degrees(np.arccos(np.clip(abs(float(normal[0] @ normal[1])), 0.0, 1.0))))
+    return Sides(float(np.degrees(np.arccos(np.clip(abs(cos), -1.0, 1.0)))), fits[0][1], min(fits)[1],
+                 plane_angle)
 
 
 def workpiece_object(flat: np.ndarray, objects: list[np.ndarray]) -> np.ndarray | None:
@@ -164,7 +192,8 @@ def _lap_foot(path: np.ndarray, obj: np.ndarray, planes, footprint: float, sigma
     plane's inliers within 8 px of the path, moved along the lower plane's normal onto it, reach
     across the seam up to the edge: per path sample, the farthest of those within 3 mm along the
     path (its 95th percentile, across the path towards the lower plate) is where the edge stands
-    over the foot. None when the planes are not those of a step or too few inliers are seen."""
+    over the foot. The path's ends without inliers of both planes beside them are left out. None
+    when the planes are not those of a step or too few inliers are seen."""
     (cl, nl), (cu, nu) = _lower_first(planes, path)
     d, k = nearest_neighbor(obj, path, 8.0 * footprint, device=device)
     near = np.isfinite(d)
@@ -196,8 +225,20 @@ def _lap_foot(path: np.ndarray, obj: np.ndarray, planes, footprint: float, sigma
     ok = np.isfinite(shift)
     if ok.mean() < 0.6:
         return None
-    shift[~ok] = np.interp(np.flatnonzero(~ok), np.flatnonzero(ok), shift[ok])
-    return out + shift[:, None] * across
+    # Both plates beside the path's ends, or they go: past the upper plate's end the marks follow
+    # the lower plate's own edge, past the lower plate's end the upper plate's edge over the
+    # table, neither of them a seam. Gaps inside are bridged.
+    on_lower = near & (np.abs((obj - cl) @ nl) <= tol) & (np.abs((obj - cu) @ nu) > tol)
+    lower_k = np.sort(k[on_lower])
+    lower_seen = (np.searchsorted(lower_k, np.arange(len(path)) + w + 1)
+                  - np.searchsorted(lower_k, np.arange(len(path)) - w)) >= 3
+    both = ok & lower_seen
+    if not both.any():
+        return None
+    kept = np.flatnonzero(both)
+    lo, hi = int(kept[0]), int(kept[-1]) + 1
+    shift[~ok] = np.interp(np.flatnonzero(~ok), kept, shift[kept])
+    return (out + shift[:, None] * across)[lo:hi]
 
 
 def _snap(path: np.ndarray, planes, kind: str, footprint: float) -> np.ndarray:
@@ -369,14 +410,16 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
             # within 6 px. A crease's marks spread over a band around it (depth noise, multipath in
             # the corner); its place is tested by the side planes meeting there (``corner_px``).
             spread_px = (float(MAD_TO_SIGMA * np.median(dm[near])) / (z / focal)) if near.any() else np.inf
-            angle, step = _two_surfaces(obj_points, obj_normals, path,
-                                        z / focal, device)
+            near_sides = _two_surfaces(obj_points, obj_normals, path, z / focal, device)
+            angle, step = near_sides.angle, near_sides.step
             # Flush sides must stay flush farther out: a line beside a lap's step has its near
             # bands on the lower plate, its far band on the upper one.
-            _, step_far = _two_surfaces(obj_points, obj_normals, path,
-                                        z / focal, device, band=(8.0, 16.0))
-            terms = {"side_angle": angle, "step_px": step / (z / focal), "step_m": step, "step_far_m": step_far,
-                     "marked": marked,
+            far_sides = _two_surfaces(obj_points, obj_normals, path, z / focal, device, band=(8.0, 16.0))
+            step_far = far_sides.step
+            terms = {"side_angle": angle, "side_angle_far": far_sides.angle,
+                     "plane_angle_far": far_sides.plane_angle, "step_px": step / (z / focal), "step_m": step,
+                     "step_far_m": step_far, "lap_step_m": near_sides.lap_step,
+                     "lap_step_far_m": far_sides.lap_step, "marked": marked,
                      "marks_per_pixel": len(marks) * (z / focal) / extent, "balance": balance,
                      "crease_fraction": crease_fraction, "near_fraction": float(near.mean()),
                      "residual_px": residual_px, "spread_px": spread_px, "length_px": length / (z / focal),
@@ -391,17 +434,22 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
                 window = max(3, int(round(3.0 * fp / params.path.spacing)))  # 3 px of path
                 path = trim_ends(groove, path, _path_pixels(path, camera, fp, params.path.spacing, every=True),
                                  window)
+                # A lap's plates are parallel where no normal's window spans the step: 8-16 px out.
+                lap = (float(np.fmax(far_sides.angle, far_sides.plane_angle)) < FLAT_SIDES_DEG
+                       and float(np.fmin(near_sides.lap_step, far_sides.lap_step)) >= params.groove.min_step)
                 if planes is not None and angle >= CREASE_DEG:
                     # Where the fitted planes are nearly parallel (a crease the sensor rounded), they
-                    # meet at the line only if no step separates them.
+                    # meet at the line only if no step separates them. Measured wherever the sides
+                    # bend, so that the crease's key is tested even where the line is a lap's.
                     off = corner_offset(path, planes)
                     terms["corner_px"] = (off if np.isfinite(off) else step) / (z / focal)
-                    path = _snap(path, planes, "crease", z / focal)
-                elif planes is not None and angle < FLAT_SIDES_DEG and step >= params.groove.min_step:
+                if planes is not None and lap:
                     foot = _lap_foot(path, obj_points, planes, z / focal,
                                      groove.sigma, device)
                     path = foot if foot is not None else _snap(path, planes, "step", z / focal)
-                if angle < FLAT_SIDES_DEG and step < params.groove.min_step:
+                elif planes is not None and angle >= CREASE_DEG:
+                    path = _snap(path, planes, "crease", z / focal)
+                if not lap and angle < FLAT_SIDES_DEG and step < params.groove.min_step:
                     # Flush sides: a tight gap, whose marks see into it; the seam is on the surface.
                     on_surface = _on_surface(flat, idx, groove)
                     refit, _ = fit_path(on_surface, params, device)

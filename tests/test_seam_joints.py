@@ -91,19 +91,21 @@ def test_crease_and_lap_keys():
     assert joint == "fillet" and conf >= 0.4, scores
     # Marks scattered about the line are no crease, however the planes bend.
     assert contact_confidence(crease | {"spread_px": 2.2})[0] == 0.0
-    lap = {"side_angle": 9.0, "groove_sigma": 9.7, "residual_px": 1.2, "marked": 1.0, "marks_per_pixel": 1.0,
-           "balance": 0.48, "step_m": 0.007, "step_far_m": 0.008}
+    lap = {"side_angle": 9.0, "side_angle_far": 3.0, "plane_angle_far": 2.0, "groove_sigma": 9.7,
+           "residual_px": 1.2, "marked": 1.0, "marks_per_pixel": 1.0, "balance": 0.48, "step_m": 0.007,
+           "step_far_m": 0.008, "lap_step_m": 0.007, "lap_step_far_m": 0.008}
     conf, _, joint = contact_confidence(lap)
     assert joint == "lap" and conf >= 0.4
     # A step in the near band only (none 8-16 px out) is an edge beside the line, not a lap.
-    assert contact_confidence(lap | {"step_far_m": 0.0009})[0] < 0.4
+    assert contact_confidence(lap | {"lap_step_far_m": 0.0009})[0] < 0.4
     # A curved surface beside the line (a tight gap's cylinder, held-out seed 730019): its offset
     # from the near band's plane grows with the square of the distance, 20 mm near and 53 mm far,
     # higher than any lap's step; it was a lap 6.8 mm off the seam at confidence 0.46.
-    cylinder = lap | {"side_angle": 16.4, "step_m": 0.0202, "step_far_m": 0.0532, "groove_sigma": 6.0,
-                      "residual_px": 1.14, "marked": 0.82, "marks_per_pixel": 0.69, "balance": 0.33}
+    cylinder = lap | {"side_angle": 16.4, "step_m": 0.0202, "step_far_m": 0.0532, "lap_step_m": 0.0202,
+                      "lap_step_far_m": 0.0532, "groove_sigma": 6.0, "residual_px": 1.14, "marked": 0.82,
+                      "marks_per_pixel": 0.69, "balance": 0.33}
     assert contact_confidence(cylinder)[0] < 0.4
-    assert contact_confidence(cylinder | {"step_far_m": 0.025})[2] == "lap"
+    assert contact_confidence(cylinder | {"lap_step_far_m": 0.025})[2] == "lap"
 
 
 def test_a_t_joint_whose_web_face_is_seen_at_grazing_incidence_gets_its_seam_on_the_foot():
