@@ -449,6 +449,11 @@ class SeamExtractor:
         margin = max(0.002, 0.75 * footprint)
         d, _ = nearest_neighbor(line_points, path, margin, device=self.device)
         near = np.isfinite(d)
+        # A concave corner that the sensor rounds (multipath, a stereo filter) leaves no point on
+        # the line snapped to its faces' corner: the cloud's points that image the seam there are
+        # the nearest to each path sample, within twice the margin.
+        d_path, nearest = nearest_neighbor(path, line_points, 2.0 * margin, device=self.device)
+        near[nearest[np.isfinite(d_path)]] = True
         seam_points = line_points[near]
         length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
         timer.lap("path")
