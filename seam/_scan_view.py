@@ -716,8 +716,10 @@ def _groove_line(result: SeamResult) -> bool:
 
 def _rank(result: SeamResult) -> tuple[int, float]:
     # A seam across a gap beats a contact line (the organized pipeline tries contact lines only
-    # when no two parts face each other); then the longer seam.
-    return (int(result.joint == "butt"), result.length_m)
+    # when no two parts face each other); then the longer seam, its length weighed by the
+    # confidence in it: of two views' laps, one 0.21 m long at 0.67 ran 15 mm off the joint,
+    # the other, 0.17 m at 0.97, on it (scan seed 1004).
+    return (int(result.joint == "butt"), result.length_m * (result.confidence or 0.0))
 
 
 def extract_support_plane(points: np.ndarray, options: ScanOptions, params, device: str | None, timer,
