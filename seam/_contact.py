@@ -12,7 +12,9 @@ outline (its own silhouette does not count):
 
 The seam is the longest curve these marks form: the same principal-curve fit
 as the weld path, required to be long and densely marked along its length.
-Seam points are the object's points within a small margin of it.
+Seam points are the object's points within a small margin of it, and each path sample's
+nearest point within twice that (``SeamExtractor._contact``: a concave corner the sensor rounds
+leaves no point on a line snapped to its faces' corner).
 """
 
 from __future__ import annotations
