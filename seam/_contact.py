@@ -103,17 +103,17 @@ def _two_surfaces(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footpr
     p, n, side = split
     if side.sum() < 10 or (~side).sum() < 10:
         return nothing
-    na, nb = n[side].mean(0), n[~side].mean(0)
-    cos = float(na @ nb / max(np.linalg.norm(na) * np.linalg.norm(nb), 1e-12))
-    fits, normal = [], []
+    mean_a, mean_b = n[side].mean(0), n[~side].mean(0)
+    cos = float(mean_a @ mean_b / max(np.linalg.norm(mean_a) * np.linalg.norm(mean_b), 1e-12))
+    # Per side: its own spread about its plane, the other side's distance to it, its normal.
+    fits = []
     for own, other in ((p[side], p[~side]), (p[~side], p[side])):
         c, nrm = _robust_plane(own)
-        normal.append(nrm)
-        spread = float(np.median(np.abs((own - c) @ nrm)))
-        fits.append((spread, float(np.abs(np.median((other - c) @ nrm)))))
-    plane_angle = float(np.degrees(np.arccos(np.clip(abs(float(normal[0] @ normal[1])), 0.0, 1.0))))
-    return Sides(float(np.degrees(np.arccos(np.clip(abs(cos), -1.0, 1.0)))), fits[0][1], min(fits)[1],
-                 plane_angle)
+        fits.append((float(np.median(np.abs((own - c) @ nrm))), float(np.abs(np.median((other - c) @ nrm))), nrm))
+    (_, step_b_to_a, n_a), (_, _, n_b) = fits
+    lap_step = min(fits, key=lambda f: f[:2])[1]
+    plane_angle = float(np.degrees(np.arccos(np.clip(abs(float(n_a @ n_b)), 0.0, 1.0))))
+    return Sides(float(np.degrees(np.arccos(np.clip(abs(cos), -1.0, 1.0)))), step_b_to_a, lap_step, plane_angle)
 
 
 def workpiece_object(flat: np.ndarray, objects: list[np.ndarray]) -> np.ndarray | None:
@@ -200,7 +200,8 @@ def _lap_foot(path: np.ndarray, obj: np.ndarray, planes, footprint: float, sigma
     d, k = nearest_neighbor(obj, path, 8.0 * footprint, device=device)
     near = np.isfinite(d)
     tol = max(0.002, 3.0 * sigma)
-    on_upper = near & (np.abs((obj - cu) @ nu) <= tol) & (np.abs((obj - cl) @ nl) > tol)
+    off_upper, off_lower = np.abs((obj - cu) @ nu), np.abs((obj - cl) @ nl)
+    on_upper = near & (off_upper <= tol) & (off_lower > tol)
     if on_upper.sum() < 20:
         return None
     q = obj[on_upper] - ((obj[on_upper] - cl) @ nl)[:, None] * nl
@@ -212,14 +213,12 @@ def _lap_foot(path: np.ndarray, obj: np.ndarray, planes, footprint: float, sigma
     # Across-direction pointing from the upper plate towards the lower one.
     sgn = np.sign(np.median(((q - base[kk]) * across[kk]).sum(1)))
     across = -sgn * across if sgn != 0 else across
-    out = base.copy()
     spacing = float(np.median(np.linalg.norm(np.diff(path, axis=0), axis=1))) or 0.001
     w = max(1, int(round(0.003 / spacing)))
     u = ((q - base[kk]) * across[kk]).sum(1)
     order = np.argsort(kk)
     kk_s, u_s = kk[order], u[order]
-    starts = np.searchsorted(kk_s, np.arange(len(path)) - w)
-    ends = np.searchsorted(kk_s, np.arange(len(path)) + w + 1)
+    starts, ends = _windows(kk_s, len(path), w)
     shift = np.full(len(path), np.nan)
     for i in range(len(path)):
         if ends[i] - starts[i] >= 3:
@@ -230,17 +229,22 @@ def _lap_foot(path: np.ndarray, obj: np.ndarray, planes, footprint: float, sigma
     # Both plates beside the path's ends, or they go: past the upper plate's end the marks follow
     # the lower plate's own edge, past the lower plate's end the upper plate's edge over the
     # table, neither of them a seam. Gaps inside are bridged.
-    on_lower = near & (np.abs((obj - cl) @ nl) <= tol) & (np.abs((obj - cu) @ nu) > tol)
-    lower_k = np.sort(k[on_lower])
-    lower_seen = (np.searchsorted(lower_k, np.arange(len(path)) + w + 1)
-                  - np.searchsorted(lower_k, np.arange(len(path)) - w)) >= 3
+    lower_starts, lower_ends = _windows(np.sort(k[near & (off_lower <= tol) & (off_upper > tol)]), len(path), w)
+    lower_seen = lower_ends - lower_starts >= 3
     both = ok & lower_seen
     if not both.any():
         return None
     kept = np.flatnonzero(both)
     lo, hi = int(kept[0]), int(kept[-1]) + 1
     shift[~ok] = np.interp(np.flatnonzero(~ok), kept, shift[kept])
-    return (out + shift[:, None] * across)[lo:hi]
+    return (base + shift[:, None] * across)[lo:hi]
+
+
+def _windows(sorted_k: np.ndarray, n: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """For each of ``n`` path samples, the slice ``[start, end)`` of ``sorted_k`` (the nearest path
+    sample of each point, sorted) that falls within ``w`` samples of it."""
+    samples = np.arange(n)
+    return np.searchsorted(sorted_k, samples - w), np.searchsorted(sorted_k, samples + w + 1)
 
 
 def _snap(path: np.ndarray, planes, kind: str, footprint: float) -> np.ndarray:
