@@ -45,6 +45,7 @@ from weldseam.seam._groove import MAD_TO_SIGMA, _robust_plane
 # BRIDGE_REACH_PX, at least BRIDGE_MIN_OPEN cross a pixel that is not the object's or is a barrier.
 BRIDGE_MIN_BALANCE = 0.25
 BRIDGE_REACH_PX = 6
+BRIDGE_MAX_ERODE_PX = 3
 BRIDGE_MIN_OPEN = 2.0 / 3.0
 STACKED_MAX_TILT_DEG = 10.0
 
@@ -198,13 +199,23 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
     # for again with the mask shrunk by a pixel. The split must run along an open gap, not
     # through the object (a neck of one part, cut by the erosion, has object pixels all the way
     # across): see BRIDGE_MIN_OPEN. The bridge's pixels come back below, each to the nearer half.
-    if found is None and bridges:
-        cores = components(erode(open_mask, 1), params.cluster.min_cluster_size)
+    # Where the gap is a dashed line (a pixel or two wide, the filter closing it every few rows)
+    # the bridges are longer: then only the depth jumps bound the mask, shrunk by up to
+    # BRIDGE_MAX_ERODE_PX, one pixel at a time (a stereo frame's noisy surface is riddled with
+    # crease marks, which shrinking would turn into cuts through the halves themselves). The
+    # first split that passes the tests is taken.
+    unbroken = object_mask & ~jumps
+    tries = [(open_mask, 1)] + [(unbroken, k) for k in range(1, BRIDGE_MAX_ERODE_PX + 1)] if bridges else []
+    for mask, shrink in tries:
+        if found is not None:
+            break
+        cores = components(erode(mask, shrink), params.cluster.min_cluster_size)
         pair = _best_pair(flat, cores, reach, min_fraction, params.cluster.facing_stride, proximity)
         if pair is not None and pair[0] >= min_strength:
             ca, cb = cores[pair[1]], cores[pair[2]]
             balanced = min(len(ca), len(cb)) >= BRIDGE_MIN_BALANCE * max(len(ca), len(cb))
-            if (balanced and _open_share(ca, cb, ~open_mask, BRIDGE_REACH_PX, device) >= BRIDGE_MIN_OPEN
+            reach_px = BRIDGE_REACH_PX + 2 * (shrink - 1)  # the cores lie 2 px farther apart per pixel shrunk
+            if (balanced and _open_share(ca, cb, ~mask, reach_px, device) >= BRIDGE_MIN_OPEN
                     and not _stacked(flat[ca[::4]], flat[cb[::4]], params.groove.min_step)):
                 found, bridged = (ca, cb), True
     if found is None:
