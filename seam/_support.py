@@ -162,17 +162,19 @@ def plane_height_params(table) -> PlaneHeightParams:
 
 def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | None,
                  plane_height: PlaneHeight, plane_fit: PlaneFit, prior: np.ndarray | None = None,
-                 tracked: Support | None = None, min_object: int = 1) -> Support | None:
+                 tracked: Support | None = None, min_object: int = 1, exact: bool = False) -> Support | None:
     """Fit the table plane of an organized cloud ``points (H, W, 3)``; None if there is none.
 
     ``plane_fit`` refits the plane and measures the noise; ``plane_height`` (its thresholds
     from ``params.table``) classifies the pixels by their height above it. ``prior``
     (a, b, c, d), when the caller knows the table already (a scan's virtual view is built
-    over it), replaces the RANSAC search; the least-squares refits and the noise estimate
-    run as on any frame. ``tracked``, the last frame's support (a camera that does not
+    over it), replaces the RANSAC search; the least-squares refits (unless ``exact``) and the noise
+    estimate run as on any frame. ``tracked``, the last frame's support (a camera that does not
     move), replaces the search as long as its plane still holds ``TRACK_KEEP`` of the pixels
     it held; a moved camera or table fails that and RANSAC runs. Objects are components of at
-    least ``min_object`` pixels."""
+    least ``min_object`` pixels. ``exact`` (with a ``prior``): the image was built over that plane
+    (a scan's virtual view), so it is not refitted, and the whole image lies over the table (no
+    outline); the noise is still measured on the image's own pixels."""
     # The table dominates the IMAGE, not 3-D space (a far floor has more square metres
     # in view): RANSAC runs on a uniform pixel subsample, not on voxels.
     step = max(1, int(np.sqrt(valid.size / 20000)))
@@ -187,7 +189,7 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
     fine = max(1, int(np.sqrt(valid.size / 40000)))
     plane, refits, held, found_by = None, 2, 0, "ransac"
     if prior is not None:
-        found_by = "given"
+        found_by, refits = "given", 0 if exact else refits
         plane = np.asarray(prior, dtype=np.float64)
         plane = plane / np.linalg.norm(plane[:3])
         plane = -plane if plane[3] < 0 else plane
@@ -210,8 +212,9 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
     count, r_median = plane_fit.noise_scale(points, valid, plane, fine, thr0)
     if count < 100:
         return None
+    held = held or count
     k = max(1.4826 * r_median, 2e-4)  # 0.2 mm at 1 m: no real sensor is better
-    if not params.table.distance_threshold:
+    if not params.table.distance_threshold and not exact:
         # Final inlier band from the measured noise.
         _, plane = plane_fit.refit(points, valid, plane, stride=fine, band_k=3.0 * k, band_min=0.002)
     height, flags = plane_height.classify(points, valid, plane.astype(np.float32), k)
@@ -224,6 +227,8 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
     # on this CPU), which a part moving over the table's edge cannot erode either.
     if found_by == "tracked":
         outline = tracked.outline
+    elif exact:
+        outline = None
     else:
         patches = organized_components(points[::2, ::2], table[::2, ::2], OrganizedComponentParams(
                                        distance_threshold=0.0, depth_factor=0.04, connectivity=8), device=device)
