@@ -17,9 +17,9 @@ within a few millimetres). The workpiece is the pair of components with the
 longest stretch within ``max_gap`` of each other (clutter stands alone); every
 other object pixel then joins the nearer of the two, so the rims removed as
 barrier come back to their half. Where no pair is found, the components are
-looked for once more with the mask shrunk by a pixel: a bridge a pixel or two
-wide across an open gap (a stereo filter's) no longer joins the
-halves, while a split through the object itself (its pixels all the way
+looked for once more with the mask shrunk by a pixel, then (bounded by the depth
+jumps only) by one, two and three: a bridge across an open gap (a stereo filter's, a
+few pixels along the gap) no longer joins the halves, while a split through the object itself (its pixels all the way
 between the two pieces), a sliver split off one half or two flat plates one over
 the other (a lap: the strip the upper plate hides is no gap) is refused, and
 such a seam must pass ``confidence.min_bridged``. With no such pair the caller looks for a contact
@@ -68,7 +68,7 @@ class Workpiece:
     jumps: np.ndarray | None = None
     concave: np.ndarray | None = None
     bridged: bool = False
-    """The halves were told apart only with the mask shrunk by a pixel (a bridge across the gap)."""
+    """The halves were told apart only with the mask shrunk by 1-3 pixels (a bridge across the gap)."""
 
 
 def depth_jumps(points: np.ndarray, valid: np.ndarray, mask: np.ndarray, focal: float,
