@@ -205,11 +205,19 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
     # crease marks, which shrinking would turn into cuts through the halves themselves). The
     # first split that passes the tests is taken.
     unbroken = object_mask & ~jumps
-    tries = [(open_mask, 1)] + [(unbroken, k) for k in range(1, BRIDGE_MAX_ERODE_PX + 1)] if bridges else []
-    for mask, shrink in tries:
+
+    def shrunk():
+        """``(shrunk mask, pixels shrunk, the mask it was shrunk from)`` in the order tried."""
+        yield erode(open_mask, 1), 1, open_mask
+        cut = unbroken
+        for k in range(1, BRIDGE_MAX_ERODE_PX + 1):
+            cut = erode(cut, 1)  # one pixel more than the last try: the same as shrinking anew
+            yield cut, k, unbroken
+
+    for cut, shrink, mask in (shrunk() if bridges else ()):
         if found is not None:
             break
-        cores = components(erode(mask, shrink), params.cluster.min_cluster_size)
+        cores = components(cut, params.cluster.min_cluster_size)
         pair = _best_pair(flat, cores, reach, min_fraction, params.cluster.facing_stride, proximity)
         if pair is not None and pair[0] >= min_strength:
             ca, cb = cores[pair[1]], cores[pair[2]]

@@ -187,9 +187,10 @@ def find_support(points: np.ndarray, valid: np.ndarray, params, device: str | No
     # The refits and the noise estimate need tens of thousands of points, not all of them:
     # every ``fine``-th row and column, reduced on the device (kernels.plane_fit).
     fine = max(1, int(np.sqrt(valid.size / 40000)))
-    plane, refits, held, found_by = None, 2, 0, "ransac"
+    exact = exact and prior is not None
+    plane, refits, held, found_by = None, 0 if exact else 2, 0, "ransac"
     if prior is not None:
-        found_by, refits = "given", 0 if exact else refits
+        found_by = "given"
         plane = np.asarray(prior, dtype=np.float64)
         plane = plane / np.linalg.norm(plane[:3])
         plane = -plane if plane[3] < 0 else plane

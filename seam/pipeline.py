@@ -152,7 +152,7 @@ class SeamExtractor:
         support = find_support(points, valid, p, self.device, self._plane_height, self._plane_fit,
                                prior=frame.meta.get("support_plane"), tracked=self._table,
                                min_object=1 if frame.meta.get("virtual") else p.cluster.min_cluster_size,
-                               exact=bool(frame.meta.get("virtual")) and frame.meta.get("support_plane") is not None)
+                               exact=bool(frame.meta.get("virtual")))
         if self.track_table:
             self._table = support
         timer.lap("support_plane")
