@@ -300,6 +300,30 @@ class ContactLine:
     terms: dict | None = None  # evidence: marked, marks_per_pixel, balance, crease_fraction, residual_px
 
 
+def _by_plane_side(foot: FootMarks, lines: list) -> list:
+    """Each line of foot marks split by the side of the standing surface its plane pixels lie on,
+    larger part first.
+
+    A web standing on a plate, seen from above, may show the plate ending on both sides of it;
+    the standing points nearest to each side are that side's edge of the web, a web's
+    thickness (2-4 px) apart, and ``_lines`` links them into one line. A curve through both
+    runs between the two feet or jumps from one to the other. The step from a mark's foot (its
+    partner) back to its plane pixel points away from the standing surface, across the line:
+    marks whose steps point opposite ways are two feet."""
+    out = []
+    for sel in lines:
+        if len(sel) < 2 * MIN_LINE_MARKS:
+            out.append(sel)
+            continue
+        feet = foot.partner[sel]
+        # Across the line, in the plane: the line runs along its feet's main axis.
+        _, _, vt = np.linalg.svd(feet - feet.mean(axis=0), full_matrices=False)
+        across = (foot.base[sel] - feet) @ np.cross(vt[0], foot.plane[1])
+        parts = sorted((sel[across > 0], sel[across <= 0]), key=len, reverse=True)
+        out += [part for part in parts if len(part)]
+    return out
+
+
 def _foot_line(foot: FootMarks, obj: np.ndarray, noise_k: float, params, device: str | None,
                why: list) -> ContactLine | None:
     """The seam along the foot of a surface standing on the workpiece's plane (``foot_marks``):
@@ -307,7 +331,7 @@ def _foot_line(foot: FootMarks, obj: np.ndarray, noise_k: float, params, device:
     foot itself, however many of the plane's pixels before it were lost), of the first of the
     three longest lines whose plane pixels reach the foot."""
     fp = foot.footprint
-    for sel in foot.lines[:3]:
+    for sel in _by_plane_side(foot, foot.lines[:3]):
         if len(sel) < 10:
             why.append("foot line: fewer than 10 marks")
             continue
