@@ -55,6 +55,9 @@ from the cloud itself:
    view from above misses; on a plate joint the side views add rim points the
    view from above sampled more sparsely (gating them off for seams that end
    level cost plates 0.03-0.10 F1 on seeds 2000-2004, so they stay).
+   A side view's gap seam that the view from above of the same candidate saw as unbroken
+   surface (no hole, no step across it, :func:`contradicted_share`) is dropped: a gap
+   breaks the surface seen from any side.
    The seam points of every view whose path meets the chosen path
    (``AGREE_SAMPLES`` samples within ``AGREE_DISTANCE_M``) are
    merged: near the chosen path only where they agree with it, beyond it only
@@ -109,6 +112,10 @@ BACKDROP_BELOW_M = 0.05
 SURFACE_SIGMAS = 3.0          # a pixel averages its points within this many plane-noise sigmas behind its nearest,
 SURFACE_PIXELS = 1.0          # and at least this many pixels
 RANSAC_SAMPLE = 20_000
+TOP_REACH_PX = 2              # pixels beyond half the gap either side of a side view's seam, looked at from above
+TOP_STEP_SIGMAS = 2.0          # a step across a side view's seam, seen from above, in support-plane sigmas
+MIN_TOP_SEEN = 0.3            # of a side view's path, seen from above, for the view from above to judge it
+MAX_TOP_CONTRADICTED = 0.5    # of what it saw, unbroken: the side view's gap is refused
 
 
 @dataclass
@@ -709,6 +716,71 @@ def _consistent(other: SeamResult, chosen: SeamResult, view: VirtualView, device
     return near | (~np.isfinite(d) & hidden)
 
 
+def contradicted_share(path: np.ndarray, gap: float, top: VirtualView, sigma: float) -> tuple[float, float]:
+    """How much of a side view's gap seam the view from above saw as unbroken surface:
+    ``(seen, contradicted)``, shares of the path's samples.
+
+    ``path (K, 3)`` in the input frame, ``gap`` (m) the side view's gap, ``top`` the same
+    candidate's view from above, ``sigma`` the support plane's noise (m). A sample is *seen*
+    from above when it projects into the top image onto a pixel that owns an input point and
+    lies no more than ``gap + 2 px`` in front of it (farther in front, the top view saw
+    something else over it). A gap, seen from any side, breaks the surface across it: a pixel
+    with no point of its own (seen through, or a hole the fill closed) or a step on the line
+    of pixels across the path, out to ``TOP_REACH_PX`` beyond half the gap either side: the
+    median depth inside the gap off the sides' mean, or one side's off the other's, by more
+    than ``TOP_STEP_SIGMAS sigma`` (a rim over the table seen through the gap steps by the
+    part's height, a rim hidden under the other by the gap). A seen sample with neither is
+    *contradicted*: from above the surface runs on unbroken where the side view put a gap.
+    """
+    k = top.intrinsics
+    h, w = top.grid.shape[:2]
+    q = _to_camera(top.camera_to_input, path)
+    if len(q) < 3:
+        return 0.0, 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = k.fx * q[:, 0] / q[:, 2] + k.cx
+        v = k.fy * q[:, 1] / q[:, 2] + k.cy
+    tu, tv = np.gradient(u), np.gradient(v)
+    norm = np.hypot(tu, tv)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        nu, nv = -tv / norm, tu / norm  # across the path, in the image
+    reach = int(np.ceil(0.5 * gap / top.pixel_m)) + TOP_REACH_PX
+    s = np.arange(-reach, reach + 1, dtype=np.float64)
+    uu = np.rint(u[:, None] + s[None] * nu[:, None])
+    vv = np.rint(v[:, None] + s[None] * nv[:, None])
+    inside = ((q[:, 2] > 0) & np.isfinite(norm) & (norm > 0)
+              & ((uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)).all(axis=1))
+    uu = np.where(inside[:, None], uu, 0).astype(np.int64)
+    vv = np.where(inside[:, None], vv, 0).astype(np.int64)
+    z = top.grid[vv, uu, 2].astype(np.float64)
+    owned = top.owner.reshape(h, w)[vv, uu] >= 0
+    # Inside the gap (half a pixel within its rims) and beyond it, on either side.
+    half = 0.5 * gap / top.pixel_m
+    inner = np.abs(s) <= max(half - 0.5, 0.0)
+    left, right = s < -(half + 0.5), s > half + 0.5
+    with np.errstate(invalid="ignore"):
+        seen = inside & owned[:, reach] & (z[:, reach] >= q[:, 2] - gap - 2.0 * top.pixel_m)
+        z_in = np.median(z[:, inner], axis=1)
+        z_left, z_right = np.median(z[:, left], axis=1), np.median(z[:, right], axis=1)
+        level = TOP_STEP_SIGMAS * sigma
+        # Seen through (the inside deeper than the sides) or one rim hidden under the other (the
+        # sides a step apart): broken. Medians over a few pixels each, against the points' noise.
+        stepped = (np.abs(z_in - 0.5 * (z_left + z_right)) > level) | (np.abs(z_left - z_right) > level)
+    broken = ~owned.all(axis=1) | stepped
+    return float(seen.mean()), float((seen & ~broken).mean())
+
+
+def _contradicted_from_above(t, tops: dict, sigma: float) -> bool:
+    """Whether the view from above of candidate ``t[0]`` contradicts the gap seam ``t[2]`` that a
+    side view (tilt ``t[1]``) found: seen from above along at least ``MIN_TOP_SEEN`` of its path,
+    and there unbroken along at least ``MAX_TOP_CONTRADICTED`` of what was seen."""
+    k, tilt, result = t[0], t[1], t[2]
+    if tilt == 0.0 or not result.gap_m > 0 or k not in tops:
+        return False
+    seen, contradicted = contradicted_share(result.path, result.gap_m, tops[k], sigma)
+    return seen >= MIN_TOP_SEEN and contradicted >= MAX_TOP_CONTRADICTED * seen
+
+
 def _groove_line(result: SeamResult) -> bool:
     """A tight butt's contact line: a "butt" with no gap seen (``_rank`` counts it as a butt)."""
     return result.joint == "butt" and not result.gap_m > 0
@@ -796,6 +868,11 @@ def extract_support_plane(points: np.ndarray, options: ScanOptions, params, devi
                 if t is not None:
                     seen.append((k, tilt, t[0], t[1]))
     found = [t for t in seen if usable(t)]
+    # A side view's gap where the view from above saw the surface run on unbroken is no gap (scan
+    # seeds 1000-1039: a T joint's side view put a "butt" 219 mm off the joint; no other result
+    # changed).
+    tops = {t[0]: t[3] for t in seen if t[1] == 0.0}
+    found = [t for t in found if not _contradicted_from_above(t, tops, plane.sigma)]
     # A groove line (a tight butt's: no gap seen) only where no view shows anything else: seen from
     # above, a gap that the side views see open can leave a line of slit pixels too.
     found = [t for t in found if not _groove_line(t[2])] or found
