@@ -298,6 +298,8 @@ class ContactLine:
     kind: str               # "touching" (mostly creases) or "tight" (steps)
     pixels: np.ndarray      # flat indices of the object holding it
     terms: dict | None = None  # evidence: marked, marks_per_pixel, balance, crease_fraction, residual_px
+    open_side: int = 0      # a foot line's: +1 the plane lies along t x p of the line (t its tangent,
+    #                         p the ray to it), -1 against it, 0 not a foot line (both faces seen)
 
 
 def _by_plane_side(foot: FootMarks, lines: list) -> list:
@@ -363,7 +365,13 @@ def _foot_line(foot: FootMarks, obj: np.ndarray, noise_k: float, params, device:
                  "expected_error": float(np.hypot(noise_k * z * z, fp / np.sqrt(3.0)))
                  / params.confidence.path_tolerance}
         kind = "fillet" if height > params.groove.max_step else "lap"
-        return ContactLine(path=path, marks=marks, kind=kind, pixels=obj, terms=terms)
+        # The plane's side of the line: its pixels lie across the line from their feet.
+        _, k = nearest_neighbor(marks, path, 6.0 * fp, device=device)
+        on = k >= 0
+        across = np.cross(np.gradient(path, axis=0), path)[k[on]]
+        side = float(np.median(((foot.base[sel][on] - marks[on]) * across).sum(1))) if on.any() else 0.0
+        return ContactLine(path=path, marks=marks, kind=kind, pixels=obj, terms=terms,
+                           open_side=int(np.sign(side)))
     return None
 
 

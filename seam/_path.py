@@ -373,6 +373,25 @@ def step_torch(path: np.ndarray, side_a: SurfaceSamples, side_b: SurfaceSamples,
     return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-9)
 
 
+def foot_torch(path: np.ndarray, plane: SurfaceSamples, open_side: int, inner: float, outer: float,
+               device: str | None) -> np.ndarray:
+    """Torch directions (K, 3) along the foot of a surface standing on a plane whose face the
+    camera does not see (``_contact._foot_line``): the bisector of the plane's mean normal ``n``
+    and the face's normal ``f``.
+
+    The face is unseen because the camera sees it at grazing incidence: it holds the ray ``p``
+    to the line as well as the line's tangent ``t``, so ``f`` is ``t x p`` (unit), turned
+    towards the plane's side (``open_side``, +1 along ``t x p``): a web standing square on a
+    plate seen from above, ``f`` is horizontal and the torch 45 degrees between plate and web.
+    ``plane``: the plane's side of the line (:func:`either_side`)."""
+    n = torch_directions(path, plane, plane, inner, outer, device)
+    tangent = np.gradient(path, axis=0) if len(path) > 1 else np.zeros_like(path)
+    face = open_side * np.cross(tangent, path)
+    face /= np.maximum(np.linalg.norm(face, axis=1, keepdims=True), 1e-12)
+    out = n + face
+    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-9)
+
+
 def torch_directions(path: np.ndarray, side_a, side_b, inner: float, outer: float, device: str | None
                      ) -> np.ndarray:
     """Unit bisector of both sides' mean surface normals beside each path sample, (K, 3).

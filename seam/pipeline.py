@@ -58,7 +58,8 @@ from weldseam.seam._groove import groove_marks, with_gap_pixels
 from weldseam.seam._interface import drop_fill, mutual_pairs, rim_candidates, rim_proper, shift_radius
 from weldseam.seam._parts import find_workpiece
 from weldseam.seam._path import (SurfaceSamples, along_surface, either_side, fit_path, gap_along, seam_centres,
-                                 select_on_path, step_torch, torch_annulus, torch_directions, trim_to_pairs)
+                                 select_on_path, step_torch, torch_annulus, torch_directions, trim_to_pairs,
+                                 foot_torch)
 from weldseam.seam._result import SeamResult  # its home since the cycle with _scan_view was cut; re-exported here
 from weldseam.seam._roi import workpiece_roi
 from weldseam.kernels.plane_height import PlaneHeight
@@ -470,8 +471,12 @@ class SeamExtractor:
         # A lap's torch is built from the plates (its edge face is a plate's thickness: too few pixels).
         inner, outer = torch_annulus(p, 0.0, footprint)
         sides = either_side(path, flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj], outer, self.device)
-        torch = (step_torch if (joint or line.kind) == "lap" else torch_directions)(
-            path, *sides, inner=inner, outer=outer, device=self.device)
+        if line.open_side and (joint or line.kind) == "fillet":
+            torch = foot_torch(path, sides[0] if line.open_side > 0 else sides[1], line.open_side,
+                               inner, outer, self.device)
+        else:
+            torch = (step_torch if (joint or line.kind) == "lap" else torch_directions)(
+                path, *sides, inner=inner, outer=outer, device=self.device)
         timer.lap("torch")
         return SeamResult("ok", seam_points=seam_points, seam_side=np.zeros(len(seam_points), np.int8),
                           path=path, torch_dir=torch, length_m=length, gap_m=0.0, joint=joint or line.kind,

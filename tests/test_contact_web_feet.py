@@ -1,4 +1,5 @@
-"""A web standing on a plate, seen from above, has a foot on each side: two seams, not one between.
+"""A web standing on a plate, seen from above, has a foot on each side: two seams, not one between;
+and the torch at a foot bisects the plate and the unseen face.
 
 The foot marks are the plate's last pixels before a standing surface, each with the standing
 surface's nearest point dropped onto the plate (its partner). Where the plate shows on both
@@ -60,3 +61,18 @@ def test_a_t_joint_seen_from_above_gets_its_fillet_on_the_oak_d():
     assert result.ok, result.reason
     assert result.joint == "fillet"
     assert s.path_rms_mm <= 3.0, s
+
+
+def test_a_t_joint_scan_gets_a_torch_between_plate_and_web():
+    # Seen from above, the web's face is unseen (it holds the view's rays); the torch was the
+    # plate's normal alone, 42 deg off the fillet's bisector. The face holds the ray and the
+    # line: its normal is across both, and the torch bisects it and the plate's.
+    from weldseam.cloud import Frame
+    from weldseam.seam import SeamExtractor
+    from weldseam.seam.metrics import torch_error_deg
+    from weldseam.sim import render_scan
+
+    scan = render_scan("fillet", seed=1011, views=5, voxel=0.002, crop=0.4)
+    result = SeamExtractor(device="cpu")(Frame(points=scan.points, frame_id="world"))
+    assert result.ok and result.joint == "fillet", result.reason
+    assert torch_error_deg(result.path, result.torch_dir, scan.truth) < 15.0
