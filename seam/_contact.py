@@ -331,7 +331,8 @@ def _foot_line(foot: FootMarks, obj: np.ndarray, noise_k: float, params, device:
     """The seam along the foot of a surface standing on the workpiece's plane (``foot_marks``):
     a principal curve through the standing surface's nearest points dropped onto the plane (the
     foot itself, however many of the plane's pixels before it were lost), of the first of the
-    three longest lines whose plane pixels reach the foot."""
+    three longest lines (each split by its plane's side, :func:`_by_plane_side`) whose plane
+    pixels reach the foot; ``open_side`` says which side of it the plane lies on."""
     fp = foot.footprint
     for sel in _by_plane_side(foot, foot.lines[:3]):
         if len(sel) < 10:

@@ -113,7 +113,7 @@ SURFACE_SIGMAS = 3.0          # a pixel averages its points within this many pla
 SURFACE_PIXELS = 1.0          # and at least this many pixels
 RANSAC_SAMPLE = 20_000
 TOP_REACH_PX = 2              # pixels beyond half the gap either side of a side view's seam, looked at from above
-TOP_STEP_SIGMAS = 2.0          # a step across a side view's seam, seen from above, in support-plane sigmas
+TOP_STEP_SIGMAS = 2.0         # a step across a side view's seam, seen from above, in support-plane sigmas
 MIN_TOP_SEEN = 0.3            # of a side view's path, seen from above, for the view from above to judge it
 MAX_TOP_CONTRADICTED = 0.5    # of what it saw, unbroken: the side view's gap is refused
 

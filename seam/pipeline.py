@@ -468,7 +468,8 @@ class SeamExtractor:
         # Torch direction: the bisector of the object's mean surface normals either side of the
         # contact line (left and right of it as the camera sees it: a fillet's two faces, a lap's
         # two plates), past the line's own pixels, whose normals straddle the crease or the step.
-        # A lap's torch is built from the plates (its edge face is a plate's thickness: too few pixels).
+        # A lap's torch is built from the plates (its edge face is a plate's thickness: too few pixels),
+        # and so is a fillet's at a foot whose face the camera does not see (``foot_torch``).
         inner, outer = torch_annulus(p, 0.0, footprint)
         sides = either_side(path, flat[obj].astype(np.float64), normals.reshape(-1, 3)[obj], outer, self.device)
         if line.open_side and (joint or line.kind) == "fillet":
