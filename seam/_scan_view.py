@@ -59,7 +59,9 @@ from the cloud itself:
    surface (no hole, no step across it, :func:`contradicted_share`) is dropped: a gap
    breaks the surface seen from any side.
    The seam points of every view whose path meets the chosen path
-   (``AGREE_SAMPLES`` samples within ``AGREE_DISTANCE_M``) are
+   (``AGREE_SAMPLES`` samples within ``AGREE_DISTANCE_M``), or whose seam is a gap of
+   the chosen one's kind and width (within ``SAME_GAP_RATIO``: the far flank of a loop
+   seam, where the two paths need not meet), are
    merged: near the chosen path only where they agree with it, beyond it only
    where the chosen view could not see (the flanks); the path is the chosen
    view's (preferring the view from above), continued past either end by the
@@ -116,6 +118,7 @@ TOP_REACH_PX = 2              # pixels beyond half the gap either side of a side
 TOP_STEP_SIGMAS = 2.0         # a step across a side view's seam, seen from above, in support-plane sigmas
 MIN_TOP_SEEN = 0.3            # of a side view's path, seen from above, for the view from above to judge it
 MAX_TOP_CONTRADICTED = 0.5    # of what it saw, unbroken: the side view's gap is refused
+SAME_GAP_RATIO = 1.0 / 0.7    # two views' gaps this close (either way) are one joint's
 
 
 @dataclass
@@ -781,6 +784,16 @@ def _contradicted_from_above(t, tops: dict, sigma: float) -> bool:
     return seen >= MIN_TOP_SEEN and contradicted >= MAX_TOP_CONTRADICTED * seen
 
 
+def _same_gap(other: SeamResult, chosen: SeamResult) -> bool:
+    """Whether ``other`` (another view's seam on the same candidate) is a gap seam of the chosen
+    one's kind whose gap is the same within ``SAME_GAP_RATIO``: the same joint, seen where the
+    chosen view does not see it (the far flank of a loop seam), when the two paths do not meet."""
+    if not (chosen.gap_m > 0 and other.gap_m > 0) or other.joint != chosen.joint:
+        return False
+    ratio = other.gap_m / chosen.gap_m
+    return 1.0 / SAME_GAP_RATIO <= ratio <= SAME_GAP_RATIO
+
+
 def _groove_line(result: SeamResult) -> bool:
     """A tight butt's contact line: a "butt" with no gap seen (``_rank`` counts it as a butt)."""
     return result.joint == "butt" and not result.gap_m > 0
@@ -880,8 +893,11 @@ def extract_support_plane(points: np.ndarray, options: ScanOptions, params, devi
         k_best, tilt_best, best, view = max(found, key=lambda t: (t[1] == 0.0,) + _rank(t[2]))
         if tilt_best != 0.0 or not any(t[0] == k_best and t[1] == 0.0 and t[2].ok for t in seen):
             k_best, tilt_best, best, view = max(found, key=lambda t: _rank(t[2]))
-        # Seam points: those of every view of the same candidate whose path meets the chosen one.
-        fused = [t for t in found if t[0] == k_best and (t[2] is best or _agrees(t[2].path, best.path, device))]
+        # Seam points: those of every view of the same candidate whose path meets the chosen one, or
+        # that saw the same joint elsewhere (a loop seam's far flank, which the chosen view cannot
+        # see: `_consistent` keeps only its points hidden from the chosen view).
+        fused = [t for t in found if t[0] == k_best and (t[2] is best or _agrees(t[2].path, best.path, device)
+                                                       or _same_gap(t[2], best))]
         keep = [_consistent(t[2], best, view, device) for t in fused]
         index = np.concatenate([t[2].debug["seam_index"][m] for t, m in zip(fused, keep)])
         side = np.concatenate([t[2].seam_side[m] for t, m in zip(fused, keep)])
