@@ -320,10 +320,25 @@ def _by_plane_side(foot: FootMarks, lines: list) -> list:
         feet = foot.partner[sel]
         # Across the line, in the plane: the line runs along its feet's main axis.
         _, _, vt = np.linalg.svd(feet - feet.mean(axis=0), full_matrices=False)
-        across = (foot.base[sel] - feet) @ np.cross(vt[0], foot.plane[1])
-        parts = sorted((sel[across > 0], sel[across <= 0]), key=len, reverse=True)
-        out += [part for part in parts if len(part)]
+        normal = np.cross(vt[0], foot.plane[1])
+        across = (foot.base[sel] - feet) @ normal
+        parts = [sel[across > 0], sel[across <= 0]]
+        if min(len(q) for q in parts) and not _side_by_side(foot, parts, vt[0], normal):
+            out.append(sel)
+            continue
+        out += [part for part in sorted(parts, key=len, reverse=True) if len(part)]
     return out
+
+
+def _side_by_side(foot: FootMarks, parts: list, along: np.ndarray, across: np.ndarray) -> bool:
+    """Whether two sets of feet are a web's two sides: lines running side by side, closer
+    across (``across``) than a quarter of the length they span along the line (``along``). The
+    foot of a tube or a block standing on the plate, one line round it, has its plane on
+    opposite sides of its two halves too, but they lie as far apart as the loop is long."""
+    at = [foot.partner[q] for q in parts]
+    gap = abs(float(np.median(at[0] @ across)) - float(np.median(at[1] @ across)))
+    span = float(np.ptp(np.concatenate(at) @ along))
+    return gap < 0.25 * span
 
 
 def _foot_line(foot: FootMarks, obj: np.ndarray, noise_k: float, params, device: str | None,

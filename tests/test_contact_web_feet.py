@@ -76,3 +76,19 @@ def test_a_t_joint_scan_gets_a_torch_between_plate_and_web():
     result = SeamExtractor(device="cpu")(Frame(points=scan.points, frame_id="world"))
     assert result.ok and result.joint == "fillet", result.reason
     assert torch_error_deg(result.path, result.torch_dir, scan.truth) < 15.0
+
+
+def test_the_foot_round_a_tube_is_not_cut_in_two():
+    # A tube standing on the plate, 60 mm across, seen from above: one ring of feet, the plate
+    # outside it all round. Its halves have their plane on opposite sides too, but lie a
+    # diameter apart, not a web's thickness: one line.
+    pixel, radius = 0.0027, 0.03
+    t = np.linspace(0.0, 2.0 * np.pi, 70, endpoint=False)
+    ring = np.stack([radius * np.cos(t), radius * np.sin(t), np.ones_like(t)], 1)
+    base = ring + pixel * np.stack([np.cos(t), np.sin(t), np.zeros_like(t)], 1)
+    m = len(ring)
+    foot = FootMarks(lines=[np.arange(m)], pixels=np.arange(m), partner=ring, height=np.full(m, 0.05),
+                     base=base, plane=(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -1.0])), sigma=0.001,
+                     footprint=pixel)
+    parts = _by_plane_side(foot, foot.lines)
+    assert len(parts) == 1 and len(parts[0]) == m
