@@ -29,7 +29,7 @@ from weldseam.kernels import nearest_neighbor, radius_count
 from weldseam.seam._groove import (MAD_TO_SIGMA, FootMarks, GrooveMarks, _robust_plane, foot_marks, groove_strength,
                                    trim_ends)
 from weldseam.seam._confidence import contact_confidence
-from weldseam.seam._path import fit_path
+from weldseam.seam._path import across_line, fit_path
 
 MIN_LINE_MARKS = 10  # marks a candidate line needs at least
 MIN_MARKED = 0.6     # fraction of the curve's length with marks within 3 px
@@ -323,10 +323,10 @@ def _by_plane_side(foot: FootMarks, lines: list) -> list:
         normal = np.cross(vt[0], foot.plane[1])
         across = (foot.base[sel] - feet) @ normal
         parts = [sel[across > 0], sel[across <= 0]]
-        if min(len(q) for q in parts) and not _side_by_side(foot, parts, vt[0], normal):
-            out.append(sel)
-            continue
-        out += [part for part in sorted(parts, key=len, reverse=True) if len(part)]
+        if min(len(q) for q in parts) == 0 or not _side_by_side(foot, parts, vt[0], normal):
+            out.append(sel)  # one side only, or a loop's two halves: one line
+        else:
+            out += sorted(parts, key=len, reverse=True)
     return out
 
 
@@ -384,7 +384,7 @@ def _foot_line(foot: FootMarks, obj: np.ndarray, noise_k: float, params, device:
         # The plane's side of the line: its pixels lie across the line from their feet.
         _, k = nearest_neighbor(marks, path, 6.0 * fp, device=device)
         on = k >= 0
-        across = np.cross(np.gradient(path, axis=0), path)[k[on]]
+        across = across_line(path)[k[on]]
         side = float(np.median(((foot.base[sel][on] - marks[on]) * across).sum(1))) if on.any() else 0.0
         return ContactLine(path=path, marks=marks, kind=kind, pixels=obj, terms=terms,
                            open_side=int(np.sign(side)))

@@ -214,9 +214,7 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
             cut = erode(cut, 1)  # one pixel more than the last try: the same as shrinking anew
             yield cut, k, unbroken
 
-    for cut, shrink, mask in (shrunk() if bridges else ()):
-        if found is not None:
-            break
+    for cut, shrink, mask in (shrunk() if bridges and found is None else ()):
         cores = components(cut, params.cluster.min_cluster_size)
         pair = _best_pair(flat, cores, reach, min_fraction, params.cluster.facing_stride, proximity)
         if pair is not None and pair[0] >= min_strength:
@@ -226,6 +224,7 @@ def find_workpiece(points: np.ndarray, valid: np.ndarray, object_mask: np.ndarra
             if (balanced and _open_share(ca, cb, ~mask, reach_px, device) >= BRIDGE_MIN_OPEN
                     and not _stacked(flat[ca[::4]], flat[cb[::4]], params.groove.min_step)):
                 found, bridged = (ca, cb), True
+                break  # before the next, narrower mask is eroded
     if found is None:
         return Workpiece([], "no two parts face each other", barrier=barrier,
                          objects=objects, jumps=jumps, concave=concave)

@@ -327,6 +327,15 @@ def torch_annulus(params, beyond: float, footprint: float) -> tuple[float, float
     return inner, inner + max(params.path.torch_ring, 2.0 * footprint)
 
 
+def across_line(path: np.ndarray) -> np.ndarray:
+    """``t_k x p_k`` (K, 3), not normalized, at each sample ``p_k`` of a line ``path (K, 3)`` with
+    tangent ``t_k``: across the line as a camera at the origin sees it (perpendicular to the line
+    and to the ray to it). The sign convention of "the side of a line" (:func:`either_side`,
+    :func:`foot_torch`, ``_contact``'s ``open_side``)."""
+    tangent = np.gradient(path, axis=0) if len(path) > 1 else np.zeros_like(path)
+    return np.cross(tangent, path)
+
+
 def either_side(path: np.ndarray, points: np.ndarray, normals: np.ndarray, reach: float, device: str | None
                 ) -> tuple[SurfaceSamples, SurfaceSamples]:
     """The surface samples ``points (n, 3)``, ``normals (n, 3)`` within ``reach`` of a line
@@ -336,9 +345,7 @@ def either_side(path: np.ndarray, points: np.ndarray, normals: np.ndarray, reach
     _, k = nearest_neighbor(points, path, reach, device=device)
     near = k >= 0
     q, nrm, k = points[near], normals[near], k[near]
-    tangent = np.gradient(path, axis=0) if len(path) > 1 else np.zeros_like(path)
-    across = np.cross(tangent, path)
-    right = ((q - path[k]) * across[k]).sum(1) > 0
+    right = ((q - path[k]) * across_line(path)[k]).sum(1) > 0
     return SurfaceSamples(q[right], nrm[right]), SurfaceSamples(q[~right], nrm[~right])
 
 
@@ -385,8 +392,7 @@ def foot_torch(path: np.ndarray, plane: SurfaceSamples, open_side: int, inner: f
     plate seen from above, ``f`` is horizontal and the torch 45 degrees between plate and web.
     ``plane``: the plane's side of the line (:func:`either_side`)."""
     n = torch_directions(path, plane, plane, inner, outer, device)
-    tangent = np.gradient(path, axis=0) if len(path) > 1 else np.zeros_like(path)
-    face = open_side * np.cross(tangent, path)
+    face = open_side * across_line(path)
     face /= np.maximum(np.linalg.norm(face, axis=1, keepdims=True), 1e-12)
     out = n + face
     return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-9)

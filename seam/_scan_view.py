@@ -689,6 +689,15 @@ def _extend_path(best: SeamResult, others: list[SeamResult], device: str | None)
     return True
 
 
+def _image_coords(view: VirtualView, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points ``p (n, 3)`` of the input frame in ``view``'s camera frame ``q (n, 3)`` and their
+    image coordinates ``u, v (n,)`` (float pixels; NaN or inf behind the camera's plane)."""
+    q = _to_camera(view.camera_to_input, p)
+    k = view.intrinsics
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return q, k.fx * q[:, 0] / q[:, 2] + k.cx, k.fy * q[:, 1] / q[:, 2] + k.cy
+
+
 def _consistent(other: SeamResult, chosen: SeamResult, view: VirtualView, device: str | None) -> np.ndarray:
     """Mask of ``other``'s seam points (input frame) to keep beside those of ``chosen`` (seen by ``view``).
 
@@ -706,11 +715,9 @@ def _consistent(other: SeamResult, chosen: SeamResult, view: VirtualView, device
     d, _ = nearest_neighbor(pts.astype(np.float32), chosen.path.astype(np.float32), COVERED_M + half_gap,
                             device=device)
     near = d <= half_gap + max(0.002, view.pixel_m)
-    q = _to_camera(view.camera_to_input, pts)
+    q, u, v = _image_coords(view, pts)
     k = view.intrinsics
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.rint(k.fx * q[:, 0] / q[:, 2] + k.cx)
-        v = np.rint(k.fy * q[:, 1] / q[:, 2] + k.cy)
+    u, v = np.rint(u), np.rint(v)
     inside = (q[:, 2] > 0) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
     seen_z = np.full(len(pts), np.nan)
     seen_z[inside] = view.grid[v[inside].astype(int), u[inside].astype(int), 2]
@@ -735,14 +742,10 @@ def contradicted_share(path: np.ndarray, gap: float, top: VirtualView, sigma: fl
     part's height, a rim hidden under the other by the gap). A seen sample with neither is
     *contradicted*: from above the surface runs on unbroken where the side view put a gap.
     """
-    k = top.intrinsics
     h, w = top.grid.shape[:2]
-    q = _to_camera(top.camera_to_input, path)
-    if len(q) < 3:
+    if len(path) < 3:
         return 0.0, 0.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = k.fx * q[:, 0] / q[:, 2] + k.cx
-        v = k.fy * q[:, 1] / q[:, 2] + k.cy
+    q, u, v = _image_coords(top, path)
     tu, tv = np.gradient(u), np.gradient(v)
     norm = np.hypot(tu, tv)
     with np.errstate(divide="ignore", invalid="ignore"):
