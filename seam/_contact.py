@@ -400,7 +400,8 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
     :func:`workpiece_object`; None: there is none); ``groove`` adds its marks and the groove
     evidence (``camera``: fx, fy, cx, cy of the crop's pixels). ``outline`` (H, W): the mask the
     groove marks were found on (the object with the pixels inside its outline,
-    :func:`_groove.with_gap_pixels`), which marks must lie 2 px inside; default the object."""
+    :func:`_groove.with_gap_pixels`), which marks must lie 2 px inside (``groove.inner``, where the
+    groove's flush slits may count as inside); default the object."""
     shape = jumps.shape
     flat = points.reshape(-1, 3)
     best = None
@@ -411,7 +412,7 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
     mask = np.zeros(jumps.size, dtype=bool)
     mask[obj] = True
     mask = mask.reshape(shape)
-    inner = erode(mask if outline is None else outline, 2)
+    inner = groove.inner if groove is not None else erode(mask if outline is None else outline, 2)
     crease = concave & inner
     # Candidate mark sets: the three strongest lines of groove marks (linked and checked for
     # lining up in ``_groove``), or without them the creases and depth jumps inside the object.

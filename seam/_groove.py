@@ -48,6 +48,8 @@ class GrooveMarks:
     normal: np.ndarray       # (H, W, 3) float32, the local planes' normals
     sigma: float             # m, the residual's robust spread
     footprint: float         # m per pixel at the workpiece
+    inner: np.ndarray        # (H, W) bool, where marks may lie: 2 px inside the outline
+    slits: int = 0           # unmeasured pixels of flush slits counted inside it (``fill_slits``)
 
 
 def _robust_plane(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -173,10 +175,40 @@ def with_gap_pixels(obj_mask: np.ndarray, points: np.ndarray, reach: int = 2) ->
     return obj_mask | (slit & measured)
 
 
-def groove_marks(points: np.ndarray, obj_mask: np.ndarray, focal: float, params, device: str | None
-                 ) -> GrooveMarks | None:
+def flush_slits(mask: np.ndarray, points: np.ndarray, normal: np.ndarray, max_step: float,
+                reach: int = 2) -> np.ndarray:
+    """The pixels without a measurement inside a slit of ``mask (H, W)`` with flush sides: along a
+    row, a column or a diagonal the nearest mask pixel within ``reach`` px either way exists, and
+    the two sides' points lie within ``max_step`` (m) of each other's local plane (``normal (H, W,
+    3)``; the mean of the two distances). A gap narrower than two pixels loses most of its own
+    pixels (mixed returns, dropped as flying): across it, its sides are flush. Across a lap's step
+    or an occluding edge they lie a step apart; but along the step a hole has the same plate on
+    both sides and passes too (the pipeline fills slits only where no contact line is found
+    without them)."""
+    measured = np.isfinite(points[..., 2])
+    slit = np.zeros(mask.shape, dtype=bool)
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        sides = []
+        for sign in (1, -1):
+            p = np.full(points.shape, np.nan, dtype=points.dtype)
+            n = np.full(normal.shape, np.nan, dtype=normal.dtype)
+            for k in range(reach, 0, -1):   # the nearer pixel overrides the farther
+                on = shift(mask, sign * k * dy, sign * k * dx, False)[..., None]
+                p = np.where(on, shift(points, sign * k * dy, sign * k * dx, np.nan), p)
+                n = np.where(on, shift(normal, sign * k * dy, sign * k * dx, np.nan), n)
+            sides.append((p, n))
+        (pa, na), (pb, nb) = sides
+        d = pb - pa
+        with np.errstate(invalid="ignore"):
+            slit |= 0.5 * (np.abs((na * d).sum(-1)) + np.abs((nb * d).sum(-1))) <= max_step
+    return slit & ~measured & ~mask
+
+
+def groove_marks(points: np.ndarray, obj_mask: np.ndarray, focal: float, params, device: str | None,
+                 fill_slits: bool = False) -> GrooveMarks | None:
     """Marks of ``obj_mask (H, W)`` (one object of the organized crop ``points``), or None
-    when the object is too small to fit planes on."""
+    when the object is too small to fit planes on. ``fill_slits``: the unmeasured pixels of its
+    flush slits (:func:`flush_slits`) count as the object's when marks are kept off its outline."""
     g = params.groove
     if obj_mask.sum() < 50:
         return None
@@ -212,7 +244,10 @@ def groove_marks(points: np.ndarray, obj_mask: np.ndarray, focal: float, params,
     ya, xa = np.clip(ys + oy, 0, h - 1), np.clip(xs + ox, 0, w - 1)
     yb, xb = np.clip(ys - oy, 0, h - 1), np.clip(xs - ox, 0, w - 1)
     peak = (tf >= tf[ya, xa]) & (tf >= tf[yb, xb])
-    marks_local = peak & (tf >= g.mark_sigma) & erode(m, 2)
+    # Marks stay 2 px inside the object's outline: mixed pixels line a silhouette and a hole.
+    slits = flush_slits(m, pts, fit.normal, g.min_step) if fill_slits else np.zeros_like(m)
+    inner = erode(m | slits, 2)
+    marks_local = peak & (tf >= g.mark_sigma) & inner
     lines_local = _lines(marks_local, ang, np.where(np.isfinite(t), t, 0.0), half)
     # Flat indices of the object's rectangle -> of the crop.
     h0, w0 = obj_mask.shape
@@ -227,7 +262,8 @@ def groove_marks(points: np.ndarray, obj_mask: np.ndarray, focal: float, params,
         return out
 
     return GrooveMarks(marks=full(marks_local, False), lines=lines, z=full(z, np.float32(np.nan)), residual=full(e, np.float32(np.nan)),
-                       normal=full(fit.normal, np.float32(np.nan)), sigma=sigma, footprint=footprint)
+                       normal=full(fit.normal, np.float32(np.nan)), sigma=sigma, footprint=footprint,
+                       inner=full(inner, False), slits=int(slits.sum()))
 
 
 def _band(z: np.ndarray, px: np.ndarray, offset: float = 0.0) -> np.ndarray:

@@ -407,14 +407,14 @@ class SeamExtractor:
                           confidence=confidence, timings_ms=timer.total(), debug=dbg, **meta)
 
     # -- one object holding both halves ------------------------------------------------------
-    def _groove(self, points: np.ndarray, obj_mask: np.ndarray, focal: float):
+    def _groove(self, points: np.ndarray, obj_mask: np.ndarray, focal: float, fill_slits: bool = False):
         """The groove marks of the workpiece object ``obj_mask (H, W)`` and the mask they were found
         on (None: the object's own). Where the object's own pixels hold no line, a gap narrower
         than two pixels is seen only by the pixels inside it, which the object mask leaves out:
         then they are looked at too. Only then: beside an occluding edge, mixed pixels pass the
-        same test and would outshine a crease."""
+        same test and would outshine a crease. ``fill_slits``: see :func:`_groove.groove_marks`."""
         p = self.params
-        groove = groove_marks(points, obj_mask, focal, p, self.device)
+        groove = groove_marks(points, obj_mask, focal, p, self.device, fill_slits=fill_slits)
         if _holds_a_line(groove):
             return groove, None
         wider = with_gap_pixels(obj_mask, points)
@@ -422,21 +422,39 @@ class SeamExtractor:
         # stage, 5-10 ms.
         if int(wider.sum() - obj_mask.sum()) < MIN_LINE_MARKS:
             return groove, None
-        seen = groove_marks(points, wider, focal, p, self.device)
+        seen = groove_marks(points, wider, focal, p, self.device, fill_slits=fill_slits)
         return (seen, wider) if _holds_a_line(seen) else (groove, None)
 
     def _contact(self, points, work, normals, noise_k, focal, timer, meta, dbg, fail, camera=None,
                  valid=None) -> SeamResult:
+        obj = workpiece_object(points.reshape(-1, 3), work.objects)
+        first = self._contact_line(points, work, obj, normals, noise_k, focal, timer, meta, dbg, fail,
+                                   camera, valid, fill_slits=False)
+        if first.ok:
+            return first
+        # A tight gap loses most of its own pixels (mixed returns, dropped as flying), and the holes
+        # keep marks off the gap itself; seen as slits in a flush surface they are the gap. Only
+        # where the contact line was not found without: the holes beside a lap's step or a crease
+        # shift its marks too (held-out Kinect v2 laps: 5 of 12 seams lost when filled first).
+        retry = self._contact_line(points, work, obj, normals, noise_k, focal, timer, meta, dict(dbg), fail,
+                                   camera, valid, fill_slits=True)
+        return retry if retry is not None and retry.ok else first
+
+    def _contact_line(self, points, work, obj, normals, noise_k, focal, timer, meta, dbg, fail, camera,
+                      valid, fill_slits: bool) -> SeamResult | None:
+        """The contact seam on the workpiece object ``obj`` (flat pixel indices) with its groove marks
+        found with ``fill_slits`` as given (None where that changes nothing: no slit to fill)."""
         p = self.params
         # The marks of a joint without a visible gap, on the workpiece object only.
         groove = outline = None
-        obj = workpiece_object(points.reshape(-1, 3), work.objects)
         if obj is not None and camera is not None:
             obj_mask = np.zeros(work.jumps.size, dtype=bool)
             obj_mask[obj] = True
-            groove, outline = self._groove(points, obj_mask.reshape(work.jumps.shape), focal)
+            groove, outline = self._groove(points, obj_mask.reshape(work.jumps.shape), focal, fill_slits)
             if groove is not None:
                 dbg["groove_marks"] = dbg["roi"].paste(groove.marks)
+        if fill_slits and (groove is None or groove.slits == 0):
+            return None
         timer.lap("groove")
         why: list[str] = []
         line = find_contact(points, obj, work.jumps, work.concave, normals, noise_k, focal, p,
