@@ -27,7 +27,7 @@ a joint and not a line drawn over a smooth surface.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -49,7 +49,11 @@ class GrooveMarks:
     sigma: float             # m, the residual's robust spread
     footprint: float         # m per pixel at the workpiece
     inner: np.ndarray        # (H, W) bool, where marks may lie: 2 px inside the outline
-    slits: int = 0           # unmeasured pixels of flush slits counted inside it (``fill_slits``)
+    mask: np.ndarray         # (H, W) bool, the object's pixels the marks were found on
+    significance: np.ndarray  # (H, W) float32, the best line mean through each pixel in sigmas (-inf none)
+    direction: np.ndarray    # (H, W) float64, that line's direction (rad, image x towards y)
+    peak: np.ndarray         # (H, W) bool, a maximum of ``significance`` across that direction
+    half: int                # px, the lines' half-length
 
 
 def _robust_plane(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -183,32 +187,39 @@ def flush_slits(mask: np.ndarray, points: np.ndarray, normal: np.ndarray, max_st
     3)``; the mean of the two distances). A gap narrower than two pixels loses most of its own
     pixels (mixed returns, dropped as flying): across it, its sides are flush. Across a lap's step
     or an occluding edge they lie a step apart; but along the step a hole has the same plate on
-    both sides and passes too (the pipeline fills slits only where no contact line is found
-    without them)."""
-    measured = np.isfinite(points[..., 2])
+    both sides and passes too, which is why the pipeline looks at slits only where no contact
+    line is found without them."""
+    h, w = mask.shape
     slit = np.zeros(mask.shape, dtype=bool)
+    ys, xs = np.nonzero(~np.isfinite(points[..., 2]) & ~mask & dilate(mask, reach))
+    if len(ys) == 0:
+        return slit
+    flat_p, flat_n, flat_m = points.reshape(-1, 3), normal.reshape(-1, 3), mask.reshape(-1)
+    found = np.zeros(len(ys), dtype=bool)
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
         sides = []
         for sign in (1, -1):
-            p = np.full(points.shape, np.nan, dtype=points.dtype)
-            n = np.full(normal.shape, np.nan, dtype=normal.dtype)
-            for k in range(reach, 0, -1):   # the nearer pixel overrides the farther
-                on = shift(mask, sign * k * dy, sign * k * dx, False)[..., None]
-                p = np.where(on, shift(points, sign * k * dy, sign * k * dx, np.nan), p)
-                n = np.where(on, shift(normal, sign * k * dy, sign * k * dx, np.nan), n)
-            sides.append((p, n))
-        (pa, na), (pb, nb) = sides
-        d = pb - pa
+            at = np.full(len(ys), -1, dtype=np.int64)   # the nearest mask pixel that way, -1 none
+            for k in range(reach, 0, -1):                 # the nearer overrides the farther
+                y, x = ys + sign * k * dy, xs + sign * k * dx
+                inside = (y >= 0) & (y < h) & (x >= 0) & (x < w)
+                f = np.where(inside, y * w + x, 0)
+                at = np.where(inside & flat_m[f], f, at)
+            sides.append(at)
+        a, b = sides
+        both = (a >= 0) & (b >= 0)
+        d = flat_p[b[both]] - flat_p[a[both]]
         with np.errstate(invalid="ignore"):
-            slit |= 0.5 * (np.abs((na * d).sum(-1)) + np.abs((nb * d).sum(-1))) <= max_step
-    return slit & ~measured & ~mask
+            step = 0.5 * (np.abs((flat_n[a[both]] * d).sum(1)) + np.abs((flat_n[b[both]] * d).sum(1)))
+        found[np.flatnonzero(both)[step <= max_step]] = True
+    slit[ys[found], xs[found]] = True
+    return slit
 
 
-def groove_marks(points: np.ndarray, obj_mask: np.ndarray, focal: float, params, device: str | None,
-                 fill_slits: bool = False) -> GrooveMarks | None:
+def groove_marks(points: np.ndarray, obj_mask: np.ndarray, focal: float, params, device: str | None
+                 ) -> GrooveMarks | None:
     """Marks of ``obj_mask (H, W)`` (one object of the organized crop ``points``), or None
-    when the object is too small to fit planes on. ``fill_slits``: the unmeasured pixels of its
-    flush slits (:func:`flush_slits`) count as the object's when marks are kept off its outline."""
+    when the object is too small to fit planes on."""
     g = params.groove
     if obj_mask.sum() < 50:
         return None
@@ -244,26 +255,29 @@ def groove_marks(points: np.ndarray, obj_mask: np.ndarray, focal: float, params,
     ya, xa = np.clip(ys + oy, 0, h - 1), np.clip(xs + ox, 0, w - 1)
     yb, xb = np.clip(ys - oy, 0, h - 1), np.clip(xs - ox, 0, w - 1)
     peak = (tf >= tf[ya, xa]) & (tf >= tf[yb, xb])
-    # Marks stay 2 px inside the object's outline: mixed pixels line a silhouette and a hole.
-    slits = flush_slits(m, pts, fit.normal, g.min_step) if fill_slits else np.zeros_like(m)
-    inner = erode(m | slits, 2)
-    marks_local = peak & (tf >= g.mark_sigma) & inner
-    lines_local = _lines(marks_local, ang, np.where(np.isfinite(t), t, 0.0), half)
-    # Flat indices of the object's rectangle -> of the crop.
-    h0, w0 = obj_mask.shape
-    lines = []
-    for f in lines_local:
-        yy, xx = np.divmod(f, w)
-        lines.append((yy + sy.start) * w0 + (xx + sx.start))
 
     def full(a, fill):
         out = np.full(obj_mask.shape + a.shape[2:], fill, dtype=a.dtype)
         out[sy, sx] = a
         return out
 
-    return GrooveMarks(marks=full(marks_local, False), lines=lines, z=full(z, np.float32(np.nan)), residual=full(e, np.float32(np.nan)),
-                       normal=full(fit.normal, np.float32(np.nan)), sigma=sigma, footprint=footprint,
-                       inner=full(inner, False), slits=int(slits.sum()))
+    gm = GrooveMarks(marks=np.zeros(obj_mask.shape, dtype=bool), lines=[], z=full(z, np.float32(np.nan)),
+                     residual=full(e, np.float32(np.nan)), normal=full(fit.normal, np.float32(np.nan)), sigma=sigma,
+                     footprint=footprint, inner=np.zeros(obj_mask.shape, dtype=bool), mask=obj_mask,
+                     significance=full(tf.astype(np.float32), np.float32(-np.inf)), direction=full(ang, 0.0),
+                     peak=full(peak, False), half=half)
+    return with_slits(gm, None, g.mark_sigma)
+
+
+def with_slits(gm: GrooveMarks, slits: np.ndarray | None, mark_sigma: float) -> GrooveMarks:
+    """``gm`` with its marks and lines found again where the pixels ``slits (H, W)`` (None: none)
+    count as the object's: marks are the pixels whose line significance is at least
+    ``mark_sigma`` and a maximum across the line, 2 px inside the outline (mixed pixels line a
+    silhouette, and a hole)."""
+    inner = erode(gm.mask if slits is None else gm.mask | slits, 2)
+    marks = gm.peak & (gm.significance >= mark_sigma) & inner
+    lines = _lines(marks, gm.direction, np.where(np.isfinite(gm.significance), gm.significance, 0.0), gm.half)
+    return replace(gm, marks=marks, lines=lines, inner=inner)
 
 
 def _band(z: np.ndarray, px: np.ndarray, offset: float = 0.0) -> np.ndarray:

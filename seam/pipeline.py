@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from itertools import zip_longest
 from typing import Any
 
 import numpy as np
@@ -54,7 +55,7 @@ from weldseam.kernels import (EDGELABEL_HIGH_CURVATURE, EdgeParams, FacingSearch
                               PlaneFit, detect_edges, estimate_normals, nearest_neighbor, resolve_device)
 from weldseam.seam._confidence import contact_confidence, interface_evidence
 from weldseam.seam._contact import MIN_LINE_MARKS, find_contact, workpiece_object
-from weldseam.seam._groove import groove_marks, with_gap_pixels
+from weldseam.seam._groove import flush_slits, groove_marks, with_gap_pixels, with_slits
 from weldseam.seam._interface import drop_fill, mutual_pairs, rim_candidates, rim_proper, shift_radius
 from weldseam.seam._parts import find_workpiece
 from weldseam.seam._path import (SurfaceSamples, along_surface, either_side, fit_path, gap_along, seam_centres,
@@ -407,14 +408,14 @@ class SeamExtractor:
                           confidence=confidence, timings_ms=timer.total(), debug=dbg, **meta)
 
     # -- one object holding both halves ------------------------------------------------------
-    def _groove(self, points: np.ndarray, obj_mask: np.ndarray, focal: float, fill_slits: bool = False):
+    def _groove(self, points: np.ndarray, obj_mask: np.ndarray, focal: float):
         """The groove marks of the workpiece object ``obj_mask (H, W)`` and the mask they were found
         on (None: the object's own). Where the object's own pixels hold no line, a gap narrower
         than two pixels is seen only by the pixels inside it, which the object mask leaves out:
         then they are looked at too. Only then: beside an occluding edge, mixed pixels pass the
-        same test and would outshine a crease. ``fill_slits``: see :func:`_groove.groove_marks`."""
+        same test and would outshine a crease."""
         p = self.params
-        groove = groove_marks(points, obj_mask, focal, p, self.device, fill_slits=fill_slits)
+        groove = groove_marks(points, obj_mask, focal, p, self.device)
         if _holds_a_line(groove):
             return groove, None
         wider = with_gap_pixels(obj_mask, points)
@@ -422,39 +423,48 @@ class SeamExtractor:
         # stage, 5-10 ms.
         if int(wider.sum() - obj_mask.sum()) < MIN_LINE_MARKS:
             return groove, None
-        seen = groove_marks(points, wider, focal, p, self.device, fill_slits=fill_slits)
+        seen = groove_marks(points, wider, focal, p, self.device)
         return (seen, wider) if _holds_a_line(seen) else (groove, None)
 
     def _contact(self, points, work, normals, noise_k, focal, timer, meta, dbg, fail, camera=None,
                  valid=None) -> SeamResult:
-        obj = workpiece_object(points.reshape(-1, 3), work.objects)
-        first = self._contact_line(points, work, obj, normals, noise_k, focal, timer, meta, dbg, fail,
-                                   camera, valid, fill_slits=False)
-        if first.ok:
-            return first
-        # A tight gap loses most of its own pixels (mixed returns, dropped as flying), and the holes
-        # keep marks off the gap itself; seen as slits in a flush surface they are the gap. Only
-        # where the contact line was not found without: the holes beside a lap's step or a crease
-        # shift its marks too (held-out Kinect v2 laps: 5 of 12 seams lost when filled first).
-        retry = self._contact_line(points, work, obj, normals, noise_k, focal, timer, meta, dict(dbg), fail,
-                                   camera, valid, fill_slits=True)
-        return retry if retry is not None and retry.ok else first
-
-    def _contact_line(self, points, work, obj, normals, noise_k, focal, timer, meta, dbg, fail, camera,
-                      valid, fill_slits: bool) -> SeamResult | None:
-        """The contact seam on the workpiece object ``obj`` (flat pixel indices) with its groove marks
-        found with ``fill_slits`` as given (None where that changes nothing: no slit to fill)."""
         p = self.params
         # The marks of a joint without a visible gap, on the workpiece object only.
+        obj = workpiece_object(points.reshape(-1, 3), work.objects)
         groove = outline = None
         if obj is not None and camera is not None:
             obj_mask = np.zeros(work.jumps.size, dtype=bool)
             obj_mask[obj] = True
-            groove, outline = self._groove(points, obj_mask.reshape(work.jumps.shape), focal, fill_slits)
-            if groove is not None:
-                dbg["groove_marks"] = dbg["roi"].paste(groove.marks)
-        if fill_slits and (groove is None or groove.slits == 0):
-            return None
+            obj_mask = obj_mask.reshape(work.jumps.shape)
+            groove, outline = self._groove(points, obj_mask, focal)
+        first = self._contact_line(points, work, obj, groove, outline, normals, noise_k, focal, timer, meta, dbg,
+                                   fail, camera, valid)
+        if first.ok or groove is None:
+            return first
+        # A tight gap loses most of its own pixels (mixed returns, dropped as flying), and the holes
+        # keep marks off the gap itself; seen as slits in a flush surface they are the gap. Only
+        # where the contact line was not found without (the holes along a lap's step or a crease
+        # shift its marks too: held-out Kinect v2 laps lost 5 of 12 seams when filled first), and
+        # only where the slits hold as many pixels as a line has marks.
+        slits = flush_slits(groove.mask, points, groove.normal, p.groove.min_step)
+        if int(slits.sum()) < MIN_LINE_MARKS:
+            return first
+        filled = with_slits(groove, slits, p.groove.mark_sigma)
+        # The contact line is looked for on the three strongest lines: where the slits leave them as
+        # they were, a second look finds what the first found.
+        if all(np.array_equal(a, b) for a, b in zip_longest(groove.lines[:3], filled.lines[:3], fillvalue=())):
+            return first
+        retry = self._contact_line(points, work, obj, filled, outline, normals, noise_k, focal, timer, meta,
+                                   dict(dbg), fail, camera, valid)
+        return retry if retry.ok else first
+
+    def _contact_line(self, points, work, obj, groove, outline, normals, noise_k, focal, timer, meta, dbg, fail,
+                      camera, valid) -> SeamResult:
+        """The contact seam on the workpiece object ``obj`` (flat pixel indices) with its groove marks
+        ``groove`` found on the mask ``outline`` (None: the object's own; :meth:`_groove`)."""
+        p = self.params
+        if groove is not None:
+            dbg["groove_marks"] = dbg["roi"].paste(groove.marks)
         timer.lap("groove")
         why: list[str] = []
         line = find_contact(points, obj, work.jumps, work.concave, normals, noise_k, focal, p,

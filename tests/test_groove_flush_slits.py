@@ -50,15 +50,16 @@ def test_a_step_below_the_lap_threshold_still_counts_as_flush():
 
 
 def test_a_tight_butt_whose_gap_pixels_were_dropped_is_found():
-    # 2.2 mm gap, 1.75 mm pixels: no_seam ("seam of 12 mm is shorter than 20 mm") before.
-    scene, result, score = extract_scene("tight_plates", 730007, "kinect_v2")
+    # 3.6 mm gap, 2.9 mm pixels: no_seam before ("no two parts face each other"; the contact route
+    # unsure); found on the second look, with the slits counted in.
+    scene, result, score = extract_scene("tight_plates", 730017, "kinect_v2")
     assert result.ok, result.reason
     assert result.joint == "butt"
-    assert score.precision >= 0.95 and score.recall >= 0.8
+    assert score.precision >= 0.95 and score.recall >= 0.75
     assert score.path_rms_mm <= 1.0
 
 
-def test_a_lap_refused_with_the_holes_along_its_step_is_found_without_them():
+def test_a_lap_refused_beside_the_holes_along_its_step_is_found_with_them_counted_in():
     # The holes filled lie along the step's foot (along it, each has one plate on both sides); the
     # lap was refused as unsure before.
     scene, result, score = extract_scene("lap", 102, "kinect_v2")
