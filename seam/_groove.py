@@ -54,6 +54,7 @@ class GrooveMarks:
     direction: np.ndarray    # (H, W) float64, that line's direction (rad, image x towards y)
     peak: np.ndarray         # (H, W) bool, a maximum of ``significance`` across that direction
     half: int                # px, the lines' half-length
+    box: tuple               # (rows, cols) slices: the object's rectangle the marks were found in
 
 
 def _robust_plane(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -265,7 +266,7 @@ def groove_marks(points: np.ndarray, obj_mask: np.ndarray, focal: float, params,
                      residual=full(e, np.float32(np.nan)), normal=full(fit.normal, np.float32(np.nan)), sigma=sigma,
                      footprint=footprint, inner=np.zeros(obj_mask.shape, dtype=bool), mask=obj_mask,
                      significance=full(tf.astype(np.float32), np.float32(-np.inf)), direction=full(ang, 0.0),
-                     peak=full(peak, False), half=half)
+                     peak=full(peak, False), half=half, box=(sy, sx))
     return with_slits(gm, None, g.mark_sigma)
 
 
@@ -274,9 +275,22 @@ def with_slits(gm: GrooveMarks, slits: np.ndarray | None, mark_sigma: float) -> 
     count as the object's: marks are the pixels whose line significance is at least
     ``mark_sigma`` and a maximum across the line, 2 px inside the outline (mixed pixels line a
     silhouette, and a hole)."""
-    inner = erode(gm.mask if slits is None else gm.mask | slits, 2)
-    marks = gm.peak & (gm.significance >= mark_sigma) & inner
-    lines = _lines(marks, gm.direction, np.where(np.isfinite(gm.significance), gm.significance, 0.0), gm.half)
+    sy, sx = gm.box
+    # On the object's rectangle, as the marks were found: the lines' pixel steps are rounded from
+    # there (a shifted origin rounds ties the other way).
+    m = gm.mask[sy, sx] if slits is None else gm.mask[sy, sx] | slits[sy, sx]
+    sig = gm.significance[sy, sx]
+    inner_local = erode(m, 2)
+    marks_local = gm.peak[sy, sx] & (sig >= mark_sigma) & inner_local
+    lines_local = _lines(marks_local, gm.direction[sy, sx], np.where(np.isfinite(sig), sig, 0.0), gm.half)
+    w0 = gm.mask.shape[1]
+    lines = []
+    for f in lines_local:
+        yy, xx = np.divmod(f, marks_local.shape[1])
+        lines.append((yy + sy.start) * w0 + (xx + sx.start))
+    marks = np.zeros(gm.mask.shape, dtype=bool)
+    inner = np.zeros(gm.mask.shape, dtype=bool)
+    marks[sy, sx], inner[sy, sx] = marks_local, inner_local
     return replace(gm, marks=marks, lines=lines, inner=inner)
 
 
