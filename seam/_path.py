@@ -25,6 +25,7 @@ import numpy as np
 from weldseam.kernels import minimum_spanning_tree, nearest_neighbor, ring_mean, voxel_downsample
 
 
+WINDOW_SIGMAS = 12.0   # beyond, a centre's weight in a path sample's local line is below exp(-72) of a nearer one
 MIN_TORCH_NORMALS = 5  # normals beside a path sample that make its side's mean
 
 
@@ -200,22 +201,36 @@ def _local_linear(samples: np.ndarray, t: np.ndarray, weights: np.ndarray, grid:
     A local line, unlike a local mean, does not pull the curve's ends inwards.
     Returns the curve (G, 3) and the total weight behind each point (G,).
     """
-    out = np.empty((len(grid), 3))
-    support = np.empty(len(grid))
-    for s in range(0, len(grid), 256):
-        g = grid[s:s + 256, None]
-        dt = t[None, :] - g
-        w = weights[None, :] * np.exp(-0.5 * (dt / sigma) ** 2)
+    # Each chunk of the grid sums over the samples within WINDOW_SIGMAS of it (t sorted), not over all of
+    # them: the others' weights vanish beside a nearer sample's (the same fit to double precision); a grid
+    # point with no sample within reach is fitted to all, as before. Few samples: one pass over all.
+    order = np.argsort(t, kind="stable")
+    t, weights, samples = t[order], weights[order], samples[order]
+
+    def fit(g: np.ndarray, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray]:
+        dt = t[None, lo:hi] - g[:, None]
+        w = weights[None, lo:hi] * np.exp(-0.5 * (dt / sigma) ** 2)
         wdt = w * dt
         s0, s1, s2 = w.sum(1), wdt.sum(1), (wdt * dt).sum(1)
         det = s0 * s2 - s1 * s1
-        m0 = w @ samples
-        m1 = wdt @ samples
+        m0 = w @ samples[lo:hi]
+        m1 = wdt @ samples[lo:hi]
         ok = det > 1e-12 * np.maximum(s0, 1e-30) ** 2
         a = np.where(ok[:, None], (s2[:, None] * m0 - s1[:, None] * m1) / np.where(ok, det, 1.0)[:, None],
                      m0 / np.maximum(s0, 1e-30)[:, None])
-        out[s:s + 256] = a
-        support[s:s + 256] = s0
+        return a, s0
+
+    if len(t) <= 512:
+        return fit(grid, 0, len(t))
+    out = np.empty((len(grid), 3))
+    support = np.empty(len(grid))
+    for s in range(0, len(grid), 32):
+        g = grid[s:s + 32]
+        lo, hi = np.searchsorted(t, [g.min() - WINDOW_SIGMAS * sigma, g.max() + WINDOW_SIGMAS * sigma])
+        out[s:s + 32], support[s:s + 32] = fit(g, int(lo), int(hi))
+    alone = np.flatnonzero(support <= 0)
+    if len(alone):
+        out[alone], support[alone] = fit(grid[alone], 0, len(t))
     return out, support
 
 
