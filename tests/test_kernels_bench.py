@@ -71,10 +71,12 @@ def test_bench_extract_reports_the_frame_costs(tmp_path):
     assert FIELDS | {"ms_p90", "stages_ms", "host_syncs", "allocations_after_warmup", "launches"} <= set(row)
     assert row["stage"] == "extract" and row["n_points"] == 512 * 424 and row["status"] == "ok"
     assert row["ms_min"] <= row["ms_median"] <= row["ms_p90"] <= row["ms_max"]
-    # The stages the pipeline ran, each timed; their sum is the frame, give or take the glue.
+    # The stages the pipeline ran, each timed within the frame: no stage's median exceeds the frame's
+    # (each frame's stage time is at most that frame's time, so every order statistic is too; the sum
+    # of the stages' medians is not bounded so, and failed once under load).
     assert {"flying_pixels", "support_plane", "roi", "normals", "edges", "parts", "interface", "path"} <= set(
         row["stages_ms"])
-    assert sum(row["stages_ms"].values()) <= row["ms_max"]
+    assert max(row["stages_ms"].values()) <= row["ms_median"]
     # Buffers are kept between frames: a warm frame allocates nothing on the device.
     assert row["allocations_after_warmup"] == 0
     assert row["launches"] > 10 and row["host_syncs"] > 0
