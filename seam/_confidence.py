@@ -376,7 +376,13 @@ def contact_confidence(terms: dict[str, float], params=None) -> tuple[float, dic
     # place being tested by the corner; a groove's or a step's marks must hug the line (RMS).
     spread = _ramp(float(terms.get("spread_px", terms.get("residual_px", np.nan))), *CONTACT_RAMPS["residual_px"])
     scores["spread_px"] = spread
-    keys = {"fillet": scores["side_angle"] * behind * corner * spread,
+    # A crease is continuous: the two faces meet there. A line along which the depth jumps all the
+    # way is an occluding rim over a farther face (an inclined cut's near half over the far half's
+    # cut face, 17 mm off its gap: a fresh OAK-D paper_inclined scene, confidence 0.999); the
+    # creases of the held-out fillets lie beside jumps on at most 81 % of their length.
+    continuous = 1.0 if "jump_fraction" not in terms else _ramp(float(terms["jump_fraction"]), 0.95, 0.9)
+    scores["continuous"] = continuous
+    keys = {"fillet": scores["side_angle"] * behind * corner * spread * continuous,
             "lap": flat_far * lap_step * same_step * behind_step * scores["residual_px"],
             "butt": flat * flush * behind * scores["residual_px"]}
     evidence = ("marked", "marks_per_pixel", "balance")

@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from weldseam.cloud.pixels import erode
+from weldseam.cloud.pixels import dilate, erode
 from weldseam.kernels import nearest_neighbor, radius_count
 from weldseam.seam._groove import (MAD_TO_SIGMA, FootMarks, GrooveMarks, _robust_plane, foot_marks, groove_strength,
                                    trim_ends)
@@ -149,6 +149,17 @@ def _path_pixels(path: np.ndarray, focal_xy: tuple[float, float, float, float], 
     step = 1 if every else max(1, int(round(footprint / max(spacing, 1e-9))))
     q = path[::step]
     return np.stack([fy * q[:, 1] / q[:, 2] + cy, fx * q[:, 0] / q[:, 2] + cx], 1)
+
+
+def _on_jumps(jumps: np.ndarray, px: np.ndarray) -> float:
+    """Share of the image samples ``px (K, 2)`` (row, col) within a pixel of a depth jump
+    (``jumps (H, W)``); NaN for none inside the image."""
+    h, w = jumps.shape
+    q = np.rint(px).astype(np.int64)
+    inside = (q[:, 0] >= 0) & (q[:, 0] < h) & (q[:, 1] >= 0) & (q[:, 1] < w)
+    if not inside.any():
+        return float("nan")
+    return float(dilate(jumps, 1)[q[inside, 0], q[inside, 1]].mean())
 
 
 def _side_planes(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footprint: float,
@@ -513,6 +524,8 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
                         marks = on_surface
                 terms["groove_sigma"] = groove_strength(
                     groove, _path_pixels(path, camera, z / focal, params.path.spacing))
+                terms["jump_fraction"] = _on_jumps(jumps, _path_pixels(path, camera, z / focal, params.path.spacing,
+                                                                       every=True))
             best = (score, ContactLine(path=path, marks=marks, kind=kind, pixels=obj, terms=terms))
             if linked:
                 break  # the candidates come strongest first: the first that passes is the seam
