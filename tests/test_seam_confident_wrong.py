@@ -87,7 +87,9 @@ def test_a_crease_beside_a_gap_seen_clearly_is_no_fillet(family, seed):
     _, result, rms = _run(family, seed, "oak_d")
     assert not (result.ok and rms > 5.0), f"confident wrong seam, path RMS {rms:.1f} mm"
     if not result.ok:
-        assert result.reason.startswith("unsure"), result.reason
+        # Refused as a gap seen but not placed (where the crease beside it is no fillet either,
+        # the contact route's own refusal follows: "gap route: unsure ...; contact route: ...").
+        assert result.reason.removeprefix("gap route: ").startswith("unsure"), result.reason
 
 
 def test_the_confidence_falls_with_the_frames_depth_noise_and_the_tolerance(monkeypatch):
