@@ -31,6 +31,7 @@ from weldseam.seam._groove import (MAD_TO_SIGMA, FootMarks, GrooveMarks, _robust
 from weldseam.seam._confidence import contact_confidence
 from weldseam.seam._path import across_line, fit_path
 
+MAX_TURN_DEG = 90.0  # a contact line's curve is cut where it turns this much within 3 px either side
 MIN_LINE_MARKS = 10  # marks a candidate line needs at least
 MIN_MARKED = 0.6     # fraction of the curve's length with marks within 3 px
 MIN_MARKS_PER_PIXEL = 0.8
@@ -518,7 +519,7 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
                 if not lap and angle < FLAT_SIDES_DEG and step < params.groove.min_step:
                     # Flush sides: a tight gap, whose marks see into it; the seam is on the surface.
                     on_surface = _on_surface(flat, idx, groove)
-                    refit, _ = fit_path(on_surface, params, device)
+                    refit = _without_hooks(fit_path(on_surface, params, device)[0], 3.0 * z / focal)
                     if len(refit) >= 2:
                         path = refit
                         marks = on_surface
@@ -546,9 +547,32 @@ def _curve_through(marks: np.ndarray, reach: float, params, device: str | None
                    ) -> tuple[np.ndarray, float, float] | None:
     """The weld path fitted through a line's ``marks`` (N, 3): ``(path (K, 3), length m, the
     share of its samples with a mark within reach m)``; None when no curve fits."""
-    path, _ = fit_path(marks, params, device)
+    path = _without_hooks(fit_path(marks, params, device)[0], reach)
     if len(path) < 2:
         return None
     length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
     d, _ = nearest_neighbor(path, marks, reach, device=device)
     return path, length, float(np.isfinite(d).mean())
+
+
+def _without_hooks(path: np.ndarray, reach: float) -> np.ndarray:
+    """The longest piece of ``path (K, 3)`` that nowhere turns by ``MAX_TURN_DEG`` or more between
+    its chords ``reach`` m before and after a sample: a line of marks that runs into another edge
+    (a plate's outline beside a tight gap's end) bends the curve through both back on itself."""
+    if len(path) < 5:
+        return path
+    step = float(np.median(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    k = max(1, int(round(reach / max(step, 1e-9))))
+    if len(path) <= 2 * k:
+        return path
+    i = np.arange(k, len(path) - k)
+    a, b = path[i] - path[i - k], path[i + k] - path[i]
+    cos = (a * b).sum(1) / np.maximum(np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-12)
+    cut = i[cos <= np.cos(np.radians(MAX_TURN_DEG))]
+    if len(cut) == 0:
+        return path
+    bounds = np.r_[0, cut, len(path) - 1]
+    lengths = [float(np.linalg.norm(np.diff(path[lo:hi + 1], axis=0), axis=1).sum())
+               for lo, hi in zip(bounds[:-1], bounds[1:])]
+    j = int(np.argmax(lengths))
+    return path[bounds[j]:bounds[j + 1] + 1]
