@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from weldseam.cloud.pixels import dilate, erode
+from weldseam.cloud.pixels import erode
 from weldseam.kernels import nearest_neighbor, radius_count
 from weldseam.seam._groove import (MAD_TO_SIGMA, FootMarks, GrooveMarks, _robust_plane, foot_marks, groove_strength,
                                    trim_ends)
@@ -160,7 +160,14 @@ def _on_jumps(jumps: np.ndarray, px: np.ndarray) -> float:
     inside = (q[:, 0] >= 0) & (q[:, 0] < h) & (q[:, 1] >= 0) & (q[:, 1] < w)
     if not inside.any():
         return float("nan")
-    return float(dilate(jumps, 1)[q[inside, 0], q[inside, 1]].mean())
+    y, x = q[inside, 0], q[inside, 1]
+    near = np.zeros(len(y), dtype=bool)
+    for dy in (-1, 0, 1):       # the samples' own 3 x 3 neighbourhoods, not a dilation of the image
+        for dx in (-1, 0, 1):
+            yy, xx = y + dy, x + dx
+            ok = (yy >= 0) & (yy < h) & (xx >= 0) & (xx < w)
+            near[ok] |= jumps[yy[ok], xx[ok]]
+    return float(near.mean())
 
 
 def _side_planes(obj: np.ndarray, normals: np.ndarray, path: np.ndarray, footprint: float,
@@ -545,8 +552,9 @@ def find_contact(points: np.ndarray, obj: np.ndarray | None, jumps: np.ndarray, 
 
 def _curve_through(marks: np.ndarray, reach: float, params, device: str | None
                    ) -> tuple[np.ndarray, float, float] | None:
-    """The weld path fitted through a line's ``marks`` (N, 3): ``(path (K, 3), length m, the
-    share of its samples with a mark within reach m)``; None when no curve fits."""
+    """The weld path fitted through a line's ``marks`` (N, 3), without hooks (:func:`_without_hooks`):
+    ``(path (K, 3), length m, the share of its samples with a mark within reach m)``; None when no
+    curve fits."""
     path = _without_hooks(fit_path(marks, params, device)[0], reach)
     if len(path) < 2:
         return None

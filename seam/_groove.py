@@ -50,11 +50,12 @@ class GrooveMarks:
     footprint: float         # m per pixel at the workpiece
     inner: np.ndarray        # (H, W) bool, where marks may lie: 2 px inside the outline
     mask: np.ndarray         # (H, W) bool, the object's pixels the marks were found on
-    significance: np.ndarray  # (H, W) float32, the best line mean through each pixel in sigmas (-inf none)
-    direction: np.ndarray    # (H, W) float64, that line's direction (rad, image x towards y)
-    peak: np.ndarray         # (H, W) bool, a maximum of ``significance`` across that direction
-    half: int                # px, the lines' half-length
     box: tuple               # (rows, cols) slices: the object's rectangle the marks were found in
+    # On ``box`` only (what :func:`with_flush_slits` draws the marks again from):
+    significance: np.ndarray  # float32, the best line mean through each pixel in sigmas (-inf none)
+    direction: np.ndarray    # float64, that line's direction (rad, image x towards y)
+    peak: np.ndarray         # bool, a maximum of ``significance`` across that direction
+    half: int                # px, the lines' half-length
 
 
 def _robust_plane(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -262,36 +263,47 @@ def groove_marks(points: np.ndarray, obj_mask: np.ndarray, focal: float, params,
         out[sy, sx] = a
         return out
 
-    gm = GrooveMarks(marks=np.zeros(obj_mask.shape, dtype=bool), lines=[], z=full(z, np.float32(np.nan)),
-                     residual=full(e, np.float32(np.nan)), normal=full(fit.normal, np.float32(np.nan)), sigma=sigma,
-                     footprint=footprint, inner=np.zeros(obj_mask.shape, dtype=bool), mask=obj_mask,
-                     significance=full(tf.astype(np.float32), np.float32(-np.inf)), direction=full(ang, 0.0),
-                     peak=full(peak, False), half=half, box=(sy, sx))
-    return with_slits(gm, None, g.mark_sigma)
+    significance = tf.astype(np.float32)
+    marks, lines, inner = _marks_and_lines(m, significance, ang, peak, half, g.mark_sigma, (sy, sx), obj_mask.shape)
+    return GrooveMarks(marks=marks, lines=lines, z=full(z, np.float32(np.nan)), residual=full(e, np.float32(np.nan)),
+                       normal=full(fit.normal, np.float32(np.nan)), sigma=sigma, footprint=footprint, inner=inner,
+                       mask=obj_mask, box=(sy, sx), significance=significance, direction=ang, peak=peak, half=half)
 
 
-def with_slits(gm: GrooveMarks, slits: np.ndarray | None, mark_sigma: float) -> GrooveMarks:
-    """``gm`` with its marks and lines found again where the pixels ``slits (H, W)`` (None: none)
-    count as the object's: marks are the pixels whose line significance is at least
-    ``mark_sigma`` and a maximum across the line, 2 px inside the outline (mixed pixels line a
-    silhouette, and a hole)."""
-    sy, sx = gm.box
-    # On the object's rectangle, as the marks were found: the lines' pixel steps are rounded from
-    # there (a shifted origin rounds ties the other way).
-    m = gm.mask[sy, sx] if slits is None else gm.mask[sy, sx] | slits[sy, sx]
-    sig = gm.significance[sy, sx]
-    inner_local = erode(m, 2)
-    marks_local = gm.peak[sy, sx] & (sig >= mark_sigma) & inner_local
-    lines_local = _lines(marks_local, gm.direction[sy, sx], np.where(np.isfinite(sig), sig, 0.0), gm.half)
-    w0 = gm.mask.shape[1]
+def _marks_and_lines(mask: np.ndarray, significance: np.ndarray, direction: np.ndarray, peak: np.ndarray,
+                     half: int, mark_sigma: float, box: tuple, shape: tuple) -> tuple[np.ndarray, list, np.ndarray]:
+    """``(marks, lines, inner)`` of the crop (``shape``) from the object's rectangle ``box``
+    (``mask`` and the line filter's outputs on it): marks are the pixels whose line significance
+    is at least ``mark_sigma`` and a maximum across the line, 2 px inside the outline (mixed
+    pixels line a silhouette, and a hole); lines as flat crop indices, strongest first. Linked on
+    the rectangle, where the marks were found: the lines' pixel steps are rounded from there (a
+    shifted origin rounds ties the other way)."""
+    sy, sx = box
+    inner_local = erode(mask, 2)
+    marks_local = peak & (significance >= mark_sigma) & inner_local
+    lines_local = _lines(marks_local, direction, np.where(np.isfinite(significance), significance, 0.0), half)
+    w0 = shape[1]
     lines = []
     for f in lines_local:
         yy, xx = np.divmod(f, marks_local.shape[1])
         lines.append((yy + sy.start) * w0 + (xx + sx.start))
-    marks = np.zeros(gm.mask.shape, dtype=bool)
-    inner = np.zeros(gm.mask.shape, dtype=bool)
+    marks = np.zeros(shape, dtype=bool)
+    inner = np.zeros(shape, dtype=bool)
     marks[sy, sx], inner[sy, sx] = marks_local, inner_local
-    return replace(gm, marks=marks, lines=lines, inner=inner)
+    return marks, lines, inner
+
+
+def with_flush_slits(gm: GrooveMarks, points: np.ndarray, max_step: float, mark_sigma: float
+                     ) -> tuple[GrooveMarks, int]:
+    """``gm`` with its marks and lines drawn again where its mask's flush slits (:func:`flush_slits`,
+    sides within ``max_step`` m; ``points`` the crop's) count as the object's, and the number of
+    slit pixels. The slits lie within 2 px of the mask, so inside its rectangle."""
+    sy, sx = gm.box
+    mask = gm.mask[sy, sx]
+    slits = flush_slits(mask, points[sy, sx], gm.normal[sy, sx], max_step)
+    marks, lines, inner = _marks_and_lines(mask | slits, gm.significance, gm.direction, gm.peak, gm.half,
+                                           mark_sigma, gm.box, gm.mask.shape)
+    return replace(gm, marks=marks, lines=lines, inner=inner), int(slits.sum())
 
 
 def _band(z: np.ndarray, px: np.ndarray, offset: float = 0.0) -> np.ndarray:

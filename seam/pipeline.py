@@ -55,12 +55,12 @@ from weldseam.kernels import (EDGELABEL_HIGH_CURVATURE, EdgeParams, FacingSearch
                               PlaneFit, detect_edges, estimate_normals, nearest_neighbor, resolve_device)
 from weldseam.seam._confidence import contact_confidence, interface_evidence
 from weldseam.seam._contact import MIN_LINE_MARKS, find_contact, workpiece_object
-from weldseam.seam._groove import flush_slits, groove_marks, with_gap_pixels, with_slits
+from weldseam.seam._groove import groove_marks, with_flush_slits, with_gap_pixels
 from weldseam.seam._interface import drop_fill, mutual_pairs, rim_candidates, rim_proper, shift_radius
 from weldseam.seam._parts import find_workpiece
-from weldseam.seam._path import (SurfaceSamples, along_surface, either_side, fit_path, gap_along, seam_centres,
-                                 select_on_path, step_torch, torch_annulus, torch_directions, trim_to_pairs,
-                                 foot_torch)
+from weldseam.seam._path import (SurfaceSamples, along_surface, either_side, fit_path, foot_torch, gap_along,
+                                 seam_centres, select_on_path, step_torch, torch_annulus, torch_directions,
+                                 trim_to_pairs)
 from weldseam.seam._result import SeamResult  # its home since the cycle with _scan_view was cut; re-exported here
 from weldseam.seam._roi import workpiece_roi
 from weldseam.kernels.plane_height import PlaneHeight
@@ -446,10 +446,9 @@ class SeamExtractor:
         # where the contact line was not found without (the holes along a lap's step or a crease
         # shift its marks too: held-out Kinect v2 laps lost 5 of 12 seams when filled first), and
         # only where the slits hold as many pixels as a line has marks.
-        slits = flush_slits(groove.mask, points, groove.normal, p.groove.min_step)
-        if int(slits.sum()) < MIN_LINE_MARKS:
+        filled, slits = with_flush_slits(groove, points, p.groove.min_step, p.groove.mark_sigma)
+        if slits < MIN_LINE_MARKS:
             return first
-        filled = with_slits(groove, slits, p.groove.mark_sigma)
         # The contact line is looked for on the three strongest lines: where the slits leave them as
         # they were, a second look finds what the first found.
         if all(np.array_equal(a, b) for a, b in zip_longest(groove.lines[:3], filled.lines[:3], fillvalue=())):
